@@ -1,0 +1,1 @@
+"""Example third-party partflow embodiment plugin."""

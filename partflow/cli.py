@@ -1,0 +1,101 @@
+"""The ``partflow`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from partflow.errors import PartflowError
+from partflow.plugins import PluginSet, load_plugins
+
+
+def _print_failures(plugins: PluginSet) -> None:
+    for failure in plugins.failures:
+        print(f"warning: {failure}", file=sys.stderr)
+
+
+def cmd_backends(args: argparse.Namespace) -> int:
+    plugins = load_plugins()
+    _print_failures(plugins)
+    listing = plugins.registry.by_role()
+    if args.json:
+        out = {"roles": listing, "failures": [vars(f) for f in plugins.failures]}
+        print(json.dumps(out, indent=2))
+        return 0
+    for role, backends in listing.items():
+        print(f"{role}:")
+        if not backends:
+            print("  (none installed)")
+        for b in backends:
+            tag = " [ORACLE]" if b["oracle"] else ""
+            print(f"  {b['name']:<18}{tag:<9} from {b['distribution'] or b['plugin']}: {b['description']}")
+    return 0
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from partflow.config import atomic_write_text, load_config
+    from partflow.session import build_backends, open_scene, plan_on_scene
+    from partflow.viz import save_plan_figure
+
+    plugins = load_plugins()
+    _print_failures(plugins)
+    config = load_config(args.config, plugins.registry, args.set)
+    out = Path(args.out)
+    config.write(out)
+    backends = build_backends(config, plugins.registry)
+    scene = open_scene(backends, config)
+    try:
+        plan, observation = plan_on_scene(backends, config, scene)
+        record = plan.to_dict()
+        record.update({"suite": config.backends["suite"].name, "scene_task": config.run.task or scene.task,
+                       "camera": observation.camera, "seed": config.run.seed, "oracles": config.oracles()})
+        atomic_write_text(out / "plan.json", json.dumps(record, indent=2) + "\n")
+        save_plan_figure(plan, out / "plan.png")
+    finally:
+        scene.close()
+    status = "reliable" if plan.reliable else "UNRELIABLE: " + "; ".join(plan.warnings)
+    timings = ", ".join(f"{k} {v:.3f}s" for k, v in plan.timings.items())
+    print(f"plan written to {out}/plan.json and {out}/plan.png ({status})\nstage times: {timings}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="partflow", description="Plan robot actions from object-part scene flow.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("backends", help="list every installed backend of every role",
+                       description="List every backend of every role, with the distribution that provided it.")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_backends)
+
+    p = sub.add_parser("plan", help="plan on one episode of the config's suite and write plan.json + plan.png",
+                       description="Plan on one episode of the configured suite (run.task, run.camera, run.seed) and "
+                                   "write DIR/plan.json, DIR/plan.png and the resolved DIR/config.toml.")
+    _add_config_args(p)
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=cmd_plan)
+    return parser
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="TOML config file")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a config value (repeatable), e.g. --set tracker.name=lucas-kanade")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except PartflowError as exc:
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

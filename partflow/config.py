@@ -1,0 +1,217 @@
+"""Run configuration: a TOML file that picks a backend per role, plus ``--set section.key=value`` overrides.
+
+Layout::
+
+    [tracker]
+    name = "lucas-kanade"       # the backend of this role
+    window = 21                 # parameters of the selected backend
+
+    [tracker.oracle]            # optional: parameters kept for another backend of the role,
+    occlusion_tolerance_m = 0.01 # used when `--set tracker.name=oracle` selects it
+
+    [planner]                   # PlannerOptions
+    num_queries = 300
+
+    [run]                       # what `partflow plan` runs: task, camera, seed
+    task = "hinge"
+
+Every key is checked: an unknown section, backend name or parameter is a ConfigError that lists the valid ones.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from partflow.errors import ConfigError
+from partflow.interfaces import ROLES, Backend
+from partflow.params import build_params, param_fields, params_to_dict, parse_value
+from partflow.planner import PlannerOptions
+from partflow.registry import BackendRegistry
+
+
+@dataclass
+class RunOptions:
+    """The ``[run]`` section: which episode ``partflow plan`` plans on."""
+
+    task: str = ""
+    camera: str = ""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+
+
+OPTION_SECTIONS: dict[str, type] = {"planner": PlannerOptions, "run": RunOptions}
+SECTIONS = (*ROLES, *OPTION_SECTIONS)
+
+
+@dataclass
+class BackendChoice:
+    role: str
+    name: str
+    params: Any  # the backend's validated parameter dataclass (or None)
+    oracle: bool = False
+
+
+@dataclass
+class ResolvedConfig:
+    """A fully validated config: the chosen backend and parameters of every configured role, and the options."""
+
+    backends: dict[str, BackendChoice]
+    planner: PlannerOptions
+    run: RunOptions
+    source: str = ""
+    overrides: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for role, choice in self.backends.items():
+            out[role] = {"name": choice.name, **params_to_dict(choice.params)}
+        out["planner"] = params_to_dict(self.planner)
+        out["run"] = params_to_dict(self.run)
+        return out
+
+    def oracles(self) -> list[str]:
+        """``role:name`` of every oracle backend in use, for labelling outputs."""
+        return [f"{c.role}:{c.name}" for c in self.backends.values() if c.oracle]
+
+    def write(self, out_dir: Path) -> Path:
+        """Write ``config.toml`` (rerunnable) and ``config.json`` beside a run's outputs."""
+        out_dir.mkdir(parents=True, exist_ok=True)
+        header = [f"# resolved partflow config (from {self.source or 'defaults'})"]
+        header += [f"# override: --set {o}" for o in self.overrides]
+        if self.oracles():
+            header.append(f"# ORACLE backends in use: {', '.join(self.oracles())}")
+        path = out_dir / "config.toml"
+        atomic_write_text(path, "\n".join(header) + "\n" + dump_toml(self.to_dict()))
+        atomic_write_text(out_dir / "config.json", json.dumps(self.to_dict(), indent=2) + "\n")
+        return path
+
+    def build(self, registry: BackendRegistry, role: str) -> Backend:
+        choice = self.backends[role]
+        return registry.get(role, choice.name).build(params_to_dict(choice.params))
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a file through a temporary sibling and a rename, so a crash never leaves half a file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if value is None:
+        raise ConfigError("TOML cannot store None; leave the key out")
+    raise ConfigError(f"cannot write {type(value).__name__} to TOML")
+
+
+def dump_toml(data: dict[str, dict[str, Any]]) -> str:
+    """A TOML writer for one level of tables of scalar/list values (all a resolved config holds)."""
+    lines = []
+    for section, values in data.items():
+        lines.append(f"[{section}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in values.items() if v is not None)
+        lines.append("")
+    return "\n".join(lines)
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """``role.key=value`` -> (role, key, value); ``tracker.oracle.occlusion_tolerance_m=0.02`` sets a kept table."""
+    if "=" not in text:
+        raise ConfigError(f"override {text!r} must look like section.key=value")
+    lhs, value = text.split("=", 1)
+    parts = lhs.strip().split(".")
+    if len(parts) < 2 or not all(parts):
+        raise ConfigError(f"override {text!r} must look like section.key=value (e.g. tracker.name=lucas-kanade)")
+    section, key = parts[0], ".".join(parts[1:])
+    return section, key, parse_value(value.strip())
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
+
+
+def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: list[str] | None = None,
+                   source: str = "") -> ResolvedConfig:
+    """Apply overrides to the raw TOML dict, then validate every section against the registry."""
+    data = copy.deepcopy(raw)
+    overrides = list(overrides or [])
+    for text in overrides:
+        section, key, value = parse_override(text)
+        if section not in SECTIONS:
+            raise ConfigError(f"override {text!r}: unknown section '{section}'; sections are {', '.join(SECTIONS)}")
+        table = data.setdefault(section, {})
+        *path, leaf = key.split(".")
+        for p in path:
+            table = table.setdefault(p, {})
+            if not isinstance(table, dict):
+                raise ConfigError(f"override {text!r}: '{p}' is not a table")
+        table[leaf] = value
+
+    unknown = sorted(set(data) - set(SECTIONS))
+    if unknown:
+        raise ConfigError(f"unknown config section(s) {', '.join(unknown)}; valid sections: {', '.join(SECTIONS)}")
+
+    backends: dict[str, BackendChoice] = {}
+    for role in ROLES:
+        if role not in data:
+            continue
+        section = data[role]
+        if not isinstance(section, dict):
+            raise ConfigError(f"[{role}] must be a table with a 'name' key")
+        if "name" not in section:
+            raise ConfigError(f"[{role}] has no 'name'; known {role} backends: {', '.join(registry.names(role)) or '(none)'}")
+        name = section["name"]
+        spec = registry.get(role, name)
+        direct = {k: v for k, v in section.items() if k != "name" and not isinstance(v, dict)}
+        kept = {k: v for k, v in section.items() if isinstance(v, dict)}
+        for other in kept:
+            if other not in registry.names(role):
+                raise ConfigError(f"[{role}.{other}]: '{other}' is not a known {role} backend; known: "
+                                  f"{', '.join(registry.names(role))}")
+        values = {**kept.get(name, {}), **direct}
+        try:
+            params = build_params(f"{role} '{name}'", spec.params, values)
+        except ConfigError as exc:
+            if set(direct) - set(param_fields(spec.params)):
+                raise ConfigError(f"{exc} (keys set directly under [{role}] belong to the selected backend; keep each "
+                                  f"backend's parameters under [{role}.<name>] so that --set {role}.name=... can switch "
+                                  "backends)") from exc
+            raise
+        backends[role] = BackendChoice(role, name, params, spec.oracle)
+
+    options = {}
+    for section, cls in OPTION_SECTIONS.items():
+        values = data.get(section, {})
+        if not isinstance(values, dict):
+            raise ConfigError(f"[{section}] must be a table")
+        options[section] = build_params(f"[{section}]", cls, values)
+    return ResolvedConfig(backends, options["planner"], options["run"], source, overrides)
+
+
+def load_config(path: str | Path | None, registry: BackendRegistry, overrides: list[str] | None = None) -> ResolvedConfig:
+    """Read, override and validate a config file (``None``: defaults plus overrides only)."""
+    raw = load_config_file(path) if path is not None else {}
+    return resolve_config(raw, registry, overrides, source=str(path) if path else "")
+

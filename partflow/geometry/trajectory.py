@@ -1,0 +1,43 @@
+"""Composing per-frame part motions into displacements and end-effector poses, and moving along them."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm, logm
+
+from partflow.geometry.rigid import rotation_angle_deg
+
+
+def accumulate(step_transforms: list[np.ndarray]) -> np.ndarray:
+    """Displacements D_0 = I, D_n = T_n D_{n-1} from per-frame motions T_1..T_N; returns (N+1, 4, 4)."""
+    out = [np.eye(4)]
+    for t in step_transforms:
+        out.append(t @ out[-1])
+    return np.stack(out)
+
+
+def apply_motion(initial_pose: np.ndarray, step_transforms: list[np.ndarray]) -> np.ndarray:
+    """End-effector poses P_0 = initial_pose, P_n = T_n P_{n-1} (the part and the grasp move rigidly together)."""
+    out = [np.asarray(initial_pose, dtype=np.float64)]
+    for t in step_transforms:
+        out.append(t @ out[-1])
+    return np.stack(out)
+
+
+def screw_interpolate(pose_a: np.ndarray, pose_b: np.ndarray, s: float) -> np.ndarray:
+    """The pose a fraction ``s`` of the way from ``pose_a`` to ``pose_b`` along the world-frame screw motion
+    ``exp(s log(B A^-1)) A``. It follows a hinge's arc where straight-line interpolation would cut across it."""
+    delta = pose_b @ np.linalg.inv(pose_a)
+    log = np.real(logm(delta))
+    return np.real(expm(s * log)) @ pose_a
+
+
+def densify(poses: np.ndarray, max_step_m: float, max_step_deg: float) -> np.ndarray:
+    """Insert screw-interpolated poses so consecutive poses differ by at most ``max_step_m`` and ``max_step_deg``."""
+    out = [poses[0]]
+    for a, b in zip(poses[:-1], poses[1:]):
+        dist = float(np.linalg.norm(b[:3, 3] - a[:3, 3]))
+        ang = rotation_angle_deg(b @ np.linalg.inv(a))
+        k = max(1, int(np.ceil(max(dist / max_step_m, ang / max_step_deg))))
+        out.extend(screw_interpolate(a, b, (j + 1) / k) for j in range(k))
+    return np.stack(out)

@@ -1,0 +1,239 @@
+"""The planner: runs the roles in the paper's order and returns a plan with its evidence.
+
+segment -> generate -> track -> lift (scene flow) -> fit (per-frame SE(3)) -> grasp (P_0) -> P_n = T_n P_{n-1}
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.ndimage import binary_erosion
+
+from partflow.errors import InputError, PartLeftFrameError, PlanningError, UnreachableError
+from partflow.geometry.camera import depth_edges, depth_to_points
+from partflow.geometry.rigid import RigidFitOptions, fit_rigid
+from partflow.geometry.scene_flow import LiftOptions, lift_tracks
+from partflow.geometry.trajectory import accumulate, apply_motion
+from partflow.interfaces import Embodiment, GraspDetector, Segmenter, Tracker, VideoGenerator
+from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidFit, Tracks
+
+
+@dataclass
+class PlannerOptions:
+    """The ``[planner]`` section of a config."""
+
+    num_queries: int = 300
+    """Query pixels sampled on the tracked part region of frame 0."""
+    query_edge_margin_px: int = 2
+    """Queries are kept this far from the region's boundary and from depth edges (their depth is unreliable)."""
+    drop_depth_edges: bool = True
+    edge_threshold_m: float = 0.02
+    inlier_threshold_m: float = 0.01
+    fit_reference: Literal["previous", "first"] = "previous"
+    """'previous': fit T_n on frame n-1 -> n (the paper); 'first': fit frame 0 -> n and derive T_n (less drift)."""
+    min_points: int = 12
+    """A frame-pair fit on fewer surviving points makes the plan unreliable."""
+    min_inlier_fraction: float = 0.5
+    max_rmse_m: float = 0.01
+    """A fit whose inlier RMSE exceeds this makes the plan unreliable."""
+    scene_cloud_stride: int = 2
+    """Pixel stride of the scene cloud handed to the grasp detector for collision checks."""
+    border_margin_px: float = 3.0
+    """A track lost within this distance of the image border counts as having left the frame."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.num_queries < 3:
+            raise ValueError(f"num_queries must be at least 3, got {self.num_queries}")
+        if self.min_points < 3:
+            raise ValueError(f"min_points must be at least 3, got {self.min_points}")
+        if not 0 < self.min_inlier_fraction <= 1:
+            raise ValueError(f"min_inlier_fraction must be in (0, 1], got {self.min_inlier_fraction}")
+        for key in ("inlier_threshold_m", "max_rmse_m", "edge_threshold_m"):
+            if getattr(self, key) <= 0:
+                raise ValueError(f"{key} must be positive, got {getattr(self, key)}")
+
+
+def sample_queries(region: np.ndarray, depth: np.ndarray, count: int, margin_px: int, edge_threshold_m: float,
+                   seed: int = 0) -> np.ndarray:
+    """Up to ``count`` (M, 2) float32 pixel xy inside ``region`` with valid depth, away from the region's boundary and
+    from depth edges where enough pixels allow it (depth at silhouettes is unreliable), drawn without replacement."""
+    valid = region & np.isfinite(depth) & (depth > 0)
+    keep = valid & ~depth_edges(depth, edge_threshold_m)
+    if margin_px > 0:
+        eroded = binary_erosion(region, iterations=margin_px) & keep
+        if eroded.sum() >= max(3, count // 4):
+            keep = eroded
+    if keep.sum() < 3:
+        keep = valid
+    ys, xs = np.nonzero(keep)
+    if len(xs) < 3:
+        raise PlanningError(f"the part region has only {len(xs)} pixels with valid depth; cannot track it")
+    if len(xs) > count:
+        pick = np.sort(np.random.default_rng(seed).choice(len(xs), count, replace=False))
+        xs, ys = xs[pick], ys[pick]
+    return np.stack([xs, ys], axis=1).astype(np.float32)
+
+
+@contextmanager
+def _timed(timings: dict[str, float], stage: str):
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[stage] = timings.get(stage, 0.0) + time.perf_counter() - start
+
+
+class Planner:
+    """Turns one observation + task sentence into a :class:`~partflow.types.Plan`.
+
+    The grasp detector and the embodiment are optional: without them the trajectory is the part's own frame (its
+    centre, world-aligned axes), which is what a planner without a robot can honestly say.
+    """
+
+    def __init__(self, segmenter: Segmenter, video_generator: VideoGenerator, tracker: Tracker,
+                 grasp_detector: GraspDetector | None = None, embodiment: Embodiment | None = None,
+                 options: PlannerOptions | None = None) -> None:
+        self.segmenter = segmenter
+        self.video_generator = video_generator
+        self.tracker = tracker
+        self.grasp_detector = grasp_detector
+        self.embodiment = embodiment
+        self.options = options or PlannerOptions()
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def plan(self, observation: Observation, task: str) -> Plan:
+        if not isinstance(observation, Observation):
+            raise InputError(f"plan() needs an Observation, got {type(observation).__name__}")
+        if not task or not task.strip():
+            raise InputError("plan() needs a task sentence")
+        opts = self.options
+        timings: dict[str, float] = {}
+        warnings: list[str] = []
+
+        with _timed(timings, "segment"):
+            mask = self.segmenter.segment(observation, task)
+            if mask.mask.shape != observation.shape:
+                raise InputError(f"segmenter returned a {mask.mask.shape} mask for a {observation.shape} image")
+        with _timed(timings, "generate"):
+            video = self.video_generator.generate(observation, task, mask)
+            if video.rgb.shape[1:3] != observation.shape:
+                raise InputError(f"video generator returned {video.rgb.shape[1:3]} frames for a {observation.shape} image")
+        with _timed(timings, "track"):
+            queries = sample_queries(mask.tracked, video.depth[0], opts.num_queries, opts.query_edge_margin_px,
+                                     opts.edge_threshold_m, opts.seed)
+            tracks = self.tracker.track(video, queries, mask)
+            if tracks.num_frames != video.num_frames or tracks.num_points != len(queries):
+                raise PlanningError(f"tracker returned {tracks.num_frames}x{tracks.num_points} tracks for "
+                                    f"{video.num_frames} frames x {len(queries)} queries")
+        with _timed(timings, "lift"):
+            flow = lift_tracks(tracks, video, LiftOptions(opts.drop_depth_edges, opts.edge_threshold_m))
+        with _timed(timings, "fit"):
+            fits, steps = self._fit_motion(flow.points, flow.valid, tracks, video, warnings)
+            part_poses = accumulate(steps)
+        with _timed(timings, "grasp"):
+            grasp, initial = self._initial_pose(observation, mask, part_poses, warnings)
+        trajectory = apply_motion(initial, steps)
+        flange = None
+        if self.embodiment is not None:
+            with _timed(timings, "ik"):
+                flange, unreachable = self._check_reach(trajectory)
+            if unreachable:
+                warnings.append(f"{len(unreachable)} of {len(trajectory)} waypoints are unreachable for the embodiment "
+                                f"(first: waypoint {unreachable[0][0]}: {unreachable[0][1]})")
+
+        diagnostics = {
+            "mask_area_px": mask.area,
+            "tracked_region_px": int(mask.tracked.sum()),
+            "queries": len(queries),
+            "visible_per_frame": [int(v) for v in tracks.visible.sum(axis=1)],
+            "lifted_per_frame": flow.valid_counts,
+            "fit_points_per_frame": [f.num_points for f in fits],
+            "fit_inliers_per_frame": [f.num_inliers for f in fits],
+            "fit_rmse_mm_per_frame": [round(1000 * f.rmse, 3) for f in fits],
+            "video_source": video.source,
+            "video_oracle": video.oracle,
+            "tracker_source": tracks.source,
+        }
+        if flange is not None:
+            diagnostics["reachable_waypoints"] = int(sum(q is not None for q in flange))
+        return Plan(task=task, part_poses=part_poses, trajectory=trajectory, grasp=grasp, fits=fits, mask=mask,
+                    video=video, tracks=tracks, scene_flow=flow, timings=timings, diagnostics=diagnostics,
+                    reliable=not warnings, warnings=warnings)
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def _fit_motion(self, points: np.ndarray, valid: np.ndarray, tracks: Tracks, video: RGBDVideo,
+                    warnings: list[str]) -> tuple[list[RigidFit], list[np.ndarray]]:
+        opts = self.options
+        rigid = RigidFitOptions(inlier_threshold_m=opts.inlier_threshold_m, seed=opts.seed)
+        fits: list[RigidFit] = []
+        steps: list[np.ndarray] = []
+        previous_disp = np.eye(4)
+        for n in range(1, len(points)):
+            ref = n - 1 if opts.fit_reference == "previous" else 0
+            both = valid[ref] & valid[n]
+            count = int(both.sum())
+            if count < 3:
+                self._raise_lost(n, count, tracks, video)
+            fit = fit_rigid(points[ref][both], points[n][both], rigid)
+            if opts.fit_reference == "first":
+                step = fit.transform @ np.linalg.inv(previous_disp)
+                previous_disp = fit.transform
+                fit = RigidFit(step, fit.num_points, fit.num_inliers, fit.rmse)
+            fits.append(fit)
+            steps.append(fit.transform)
+            if count < opts.min_points:
+                warnings.append(f"frame {n}: the fit rests on {count} points (< min_points={opts.min_points})")
+            if fit.num_inliers < opts.min_inlier_fraction * count:
+                warnings.append(f"frame {n}: only {fit.num_inliers}/{count} points agree with the fitted motion")
+            if fit.rmse > opts.max_rmse_m:
+                warnings.append(f"frame {n}: fit residual {1000 * fit.rmse:.1f} mm > {1000 * opts.max_rmse_m:.1f} mm")
+        return fits, steps
+
+    def _check_reach(self, trajectory: np.ndarray) -> tuple[list[np.ndarray | None], list[tuple[int, str]]]:
+        """IK for every waypoint's flange pose; returns the joint solutions (None where unreachable) and the failures."""
+        offset_inv = np.linalg.inv(self.embodiment.flange_from_gripper())
+        joints: list[np.ndarray | None] = []
+        failures: list[tuple[int, str]] = []
+        previous = None
+        for n, pose in enumerate(trajectory):
+            try:
+                previous = self.embodiment.solve_ik(pose @ offset_inv, previous)
+                joints.append(previous)
+            except UnreachableError as exc:
+                joints.append(None)
+                failures.append((n, str(exc)))
+        return joints, failures
+
+    def _raise_lost(self, n: int, count: int, tracks: Tracks, video: RGBDVideo) -> None:
+        h, w = video.depth.shape[1:]
+        lost = tracks.visible[n - 1] & ~tracks.visible[n]
+        last = tracks.points[n - 1][lost]
+        m = self.options.border_margin_px
+        near_border = (last[:, 0] < m) | (last[:, 0] > w - 1 - m) | (last[:, 1] < m) | (last[:, 1] > h - 1 - m)
+        if lost.any() and near_border.mean() > 0.5:
+            raise PartLeftFrameError(f"frame {n}: the part left the image ({int(near_border.sum())} of "
+                                     f"{int(lost.sum())} lost tracks were last seen at the border); {count} points remain")
+        raise PlanningError(f"frame {n}: only {count} tracked points survive in both frames (need >= 3): "
+                            f"{int(tracks.visible[n].sum())} of {tracks.num_points} tracks are still visible")
+
+    def _initial_pose(self, observation: Observation, mask: PartMask, part_poses: np.ndarray,
+                      warnings: list[str]) -> tuple[Grasp | None, np.ndarray]:
+        opts = self.options
+        part_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera, mask.mask)
+        if len(part_points) == 0:
+            raise PlanningError("the part mask covers no pixel with valid depth")
+        if self.grasp_detector is None or self.embodiment is None:
+            pose = np.eye(4)
+            pose[:3, 3] = np.median(part_points, axis=0)
+            return None, pose
+        scene_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera,
+                                       stride=opts.scene_cloud_stride)
+        grasps = self.grasp_detector.detect(part_points, scene_points, self.embodiment.gripper_model(), part_poses)
+        if not grasps:
+            raise PlanningError("the grasp detector returned no grasp")
+        return grasps[0], grasps[0].pose

@@ -1,0 +1,70 @@
+"""Building backends from a resolved config and planning on a suite's scene."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from partflow.config import ResolvedConfig
+from partflow.errors import ConfigError
+from partflow.interfaces import Embodiment, GraspDetector, Scene, Segmenter, Suite, Tracker, VideoGenerator
+from partflow.planner import Planner
+from partflow.registry import BackendRegistry
+from partflow.types import Observation, Plan
+
+REQUIRED_FOR_PLANNING = ("segmenter", "video_generator", "tracker")
+
+
+@dataclass
+class Backends:
+    """The built backends of a run (``None`` for a role the config leaves out)."""
+
+    segmenter: Segmenter
+    video_generator: VideoGenerator
+    tracker: Tracker
+    grasp_detector: GraspDetector | None = None
+    embodiment: Embodiment | None = None
+    suite: Suite | None = None
+
+    def bind_scene(self, scene: Scene | None) -> None:
+        for backend in (self.segmenter, self.video_generator, self.tracker, self.grasp_detector, self.embodiment):
+            if backend is not None:
+                backend.bind_scene(scene)
+
+    def planner(self, config: ResolvedConfig) -> Planner:
+        return Planner(self.segmenter, self.video_generator, self.tracker, self.grasp_detector, self.embodiment,
+                       config.planner)
+
+
+def build_backends(config: ResolvedConfig, registry: BackendRegistry) -> Backends:
+    """Build every configured backend; segmenter, video generator and tracker are required."""
+    missing = [r for r in REQUIRED_FOR_PLANNING if r not in config.backends]
+    if missing:
+        raise ConfigError(f"the config must choose a backend for {', '.join(missing)} "
+                          f"(e.g. [{missing[0]}] name = \"{(registry.names(missing[0]) or ['...'])[0]}\")")
+    built = {role: config.build(registry, role) for role in config.backends}
+    return Backends(**built)
+
+
+def open_scene(backends: Backends, config: ResolvedConfig, task: str | None = None, seed: int | None = None) -> Scene:
+    """Make and reset the suite's scene for ``task`` (default: the config's run.task, else the suite's first task)."""
+    if backends.suite is None:
+        raise ConfigError("this command needs a [suite] in the config (e.g. [suite] name = \"testscene\")")
+    tasks = backends.suite.tasks
+    task = task or config.run.task or tasks[0]
+    if task not in tasks:
+        raise ConfigError(f"unknown task '{task}' for suite '{config.backends['suite'].name}'; tasks: {', '.join(tasks)}")
+    scene = backends.suite.make_scene(task)
+    scene.reset(config.run.seed if seed is None else seed)
+    return scene
+
+
+def plan_on_scene(backends: Backends, config: ResolvedConfig, scene: Scene,
+                  camera: str | None = None) -> tuple[Plan, Observation]:
+    """Observe the scene from ``camera`` (default: run.camera, else the scene's first camera) and plan."""
+    camera = camera or config.run.camera or scene.cameras[0]
+    if camera not in scene.cameras:
+        raise ConfigError(f"unknown camera '{camera}'; this scene has {', '.join(scene.cameras)}")
+    backends.bind_scene(scene)
+    observation = scene.observe(camera)
+    plan = backends.planner(config).plan(observation, scene.task)
+    return plan, observation

@@ -1,0 +1,103 @@
+"""Pictures of a plan: the frames with the tracked part points, the 3D scene flow, the grasp and the trajectory."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from partflow.geometry.camera import project
+from partflow.types import Plan
+
+
+def _pick_frames(n: int, count: int = 4) -> list[int]:
+    return sorted(set(np.linspace(0, n - 1, min(count, n)).round().astype(int).tolist()))
+
+
+def save_plan_figure(plan: Plan, path: str | Path, title: str = "") -> Path:
+    """Write a PNG: top row, video frames with tracks (and the grasp on frame 0); bottom, the 3D scene flow with the
+    fitted end-effector trajectory, and the per-frame survivors and fit residuals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    video, tracks = plan.video, plan.tracks
+    frames = _pick_frames(video.num_frames)
+    fig = plt.figure(figsize=(3.2 * len(frames), 7.4), dpi=90)
+    grid = fig.add_gridspec(2, len(frames), height_ratios=[1, 1.15])
+    colours = plt.cm.viridis(np.linspace(0, 1, video.num_frames))
+
+    for col, i in enumerate(frames):
+        ax = fig.add_subplot(grid[0, col])
+        ax.imshow(video.rgb[i])
+        if i == 0:
+            ax.contour(plan.mask.mask, levels=[0.5], colors="red", linewidths=0.8)
+        vis = tracks.visible[i]
+        ax.scatter(tracks.points[i, vis, 0], tracks.points[i, vis, 1], s=3, c=[colours[i]], edgecolors="none")
+        if plan.grasp is not None and i == 0:
+            _draw_frame_2d(ax, plan.trajectory[0], video)
+        label = "frame 0 (input)" if i == 0 else f"frame {i}"
+        ax.set_title(f"{label}: {int(vis.sum())}/{tracks.num_points} tracked", fontsize=8)
+        ax.axis("off")
+
+    ax3 = fig.add_subplot(grid[1, : max(1, len(frames) - 1)], projection="3d")
+    flow = plan.scene_flow
+    for i in range(flow.num_frames):
+        pts = flow.points[i][flow.valid[i]]
+        if len(pts) > 400:
+            pts = pts[:: len(pts) // 400]
+        ax3.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1.5, color=colours[i], alpha=0.6)
+    traj = plan.trajectory[:, :3, 3]
+    ax3.plot(traj[:, 0], traj[:, 1], traj[:, 2], "-o", color="crimson", ms=3, lw=1.5, label="end effector P_n")
+    scale = 0.03
+    for pose in plan.trajectory[:: max(1, len(plan.trajectory) // 6)]:
+        for axis, c in zip(range(3), ("r", "g", "b")):
+            end = pose[:3, 3] + scale * pose[:3, axis]
+            ax3.plot(*zip(pose[:3, 3], end), color=c, lw=1)
+    _equal_axes(ax3, np.concatenate([traj, flow.points[flow.valid]]))
+    ax3.set_title("part scene flow (colour = frame) and fitted trajectory", fontsize=9)
+    ax3.legend(loc="upper left", fontsize=7)
+
+    ax = fig.add_subplot(grid[1, -1])
+    n = np.arange(1, len(plan.fits) + 1)
+    ax.plot(n, [f.num_points for f in plan.fits], "o-", label="points in fit")
+    ax.plot(n, [f.num_inliers for f in plan.fits], "s--", label="inliers")
+    ax.set_xlabel("frame")
+    ax.set_ylabel("points")
+    ax2 = ax.twinx()
+    ax2.plot(n, [1000 * f.rmse for f in plan.fits], "r^:", label="rmse (mm)")
+    ax2.set_ylabel("fit rmse (mm)", color="r")
+    ax.legend(loc="lower left", fontsize=7)
+    ax.set_title("fit evidence" + ("" if plan.reliable else " (UNRELIABLE)"), fontsize=9)
+
+    oracle = " [ORACLE video]" if video.oracle else ""
+    fig.suptitle(f"{title or plan.task}{oracle}  -  video: {video.source}, tracks: {tracks.source}", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def _draw_frame_2d(ax, pose: np.ndarray, video, scale: float = 0.04) -> None:
+    """Project a pose's axes into the image (x red = closing, y green, z blue = approach)."""
+    origin = pose[:3, 3]
+    pts = np.stack([origin] + [origin + scale * pose[:3, k] for k in range(3)])
+    px, z = project(pts, video.intrinsics, video.world_from_camera)
+    if np.any(z <= 0):
+        return
+    for k, c in zip(range(1, 4), ("r", "g", "b")):
+        ax.plot([px[0, 0], px[k, 0]], [px[0, 1], px[k, 1]], color=c, lw=2)
+
+
+def _equal_axes(ax, points: np.ndarray) -> None:
+    if len(points) == 0:
+        return
+    centre = (points.max(0) + points.min(0)) / 2
+    half = max(float((points.max(0) - points.min(0)).max()) / 2, 0.02)
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        setter(c - half, c + half)
+

@@ -1,0 +1,1 @@
+"""OpenCV-based trackers for partflow."""
