@@ -7,13 +7,13 @@ scene it runs in; only oracle backends need that binding, and they say so when i
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
 from partflow.errors import PlanningError
-from partflow.types import Grasp, Observation, PartMask, RGBDVideo, Tracks
+from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, Tracks
 
 ROLES: tuple[str, ...] = ("segmenter", "video_generator", "tracker", "grasp_detector", "embodiment", "suite")
 """Role names, as used in configs, in ``partflow backends`` and in the registry."""
@@ -96,6 +96,18 @@ class GraspDetector(Backend):
         part displacements from frame 0 (N+1, 4, 4), which tells a pushed part from a held one."""
 
 
+@dataclass
+class ExecutionResult:
+    """How executing one plan in a simulator went."""
+
+    steps: int
+    """Environment steps spent (they count toward the suite's episode cap)."""
+    success: bool
+    reason: str = ""
+    """Why execution ended: 'success', 'plan finished', 'stalled', 'unreachable', 'step budget'."""
+    details: dict[str, Any] = field(default_factory=dict)
+
+
 class Embodiment(Backend):
     """A robot arm + end effector: maps canonical grasps onto its flange, solves IK, executes in its simulator."""
 
@@ -116,6 +128,12 @@ class Embodiment(Backend):
     @abstractmethod
     def forward_kinematics(self, joints: np.ndarray) -> np.ndarray:
         """The 4x4 world pose of the flange for ``joints``."""
+
+    def execute(self, scene: Scene, plan: Plan, max_steps: int) -> ExecutionResult:
+        """Approach, grasp (or touch) and follow ``plan.trajectory`` in ``scene``'s simulator, within ``max_steps``.
+
+        Embodiments that drive a simulator override this; the default says that this one cannot drive ``scene``."""
+        raise PlanningError(f"embodiment {type(self).__name__} has no driver for {type(scene).__name__} scenes")
 
 
 class Scene(ABC):

@@ -1,0 +1,106 @@
+"""The planner end to end on real renders of the MuJoCo test scene, against the scene's ground-truth motion.
+
+Acceptance of the core issue: hinge 60 deg, slide 15 cm, lift 10 cm + 45 deg turn, 8 frames. With Lucas-Kanade tracks
+the part pose at the last frame is within 5 mm and 2 deg of the truth.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from partflow.config import load_config  # noqa: E402
+from partflow.errors import PartLeftFrameError, PlanningError  # noqa: E402
+from partflow.geometry.rigid import pose_error  # noqa: E402
+from partflow.planner import Planner, PlannerOptions  # noqa: E402
+from partflow.session import build_backends, open_scene, plan_on_scene  # noqa: E402
+from partflow.types import RGBDVideo, Tracks  # noqa: E402
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "testscene.toml"
+
+
+def _plan(registry, *overrides):
+    cfg = load_config(EXAMPLE, registry, list(overrides))
+    backends = build_backends(cfg, registry)
+    scene = open_scene(backends, cfg)
+    plan, _ = plan_on_scene(backends, cfg, scene)
+    return plan, scene, backends, cfg
+
+
+def _last_frame_error(plan, scene):
+    truth = scene.ground_truth_motion(plan.video.num_frames - 1)
+    centre = np.median(plan.scene_flow.points[0][plan.scene_flow.valid[0]], axis=0)
+    return pose_error(plan.part_poses[-1], truth[-1], reference_point=centre)
+
+
+@pytest.mark.parametrize("task", ["hinge", "slide", "lift"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lucas_kanade_recovers_the_last_pose_within_5mm_and_2deg(registry, task, seed):
+    plan, scene, _, _ = _plan(registry, f"run.task={task}", f"run.seed={seed}")
+    try:
+        dt, dr = _last_frame_error(plan, scene)
+        truth_angle = np.rad2deg(np.arccos(np.clip((np.trace(scene.ground_truth_motion(8)[-1][:3, :3]) - 1) / 2, -1, 1)))
+    finally:
+        scene.close()
+    assert plan.reliable, plan.warnings
+    assert plan.video.num_frames == 9 and plan.tracks.source == "lucas-kanade"
+    assert dt < 0.005, f"{task}: {1000 * dt:.2f} mm"
+    assert dr < 2.0, f"{task}: {dr:.2f} deg"
+    # the motion really is the one named (so a no-motion answer could not pass)
+    assert {"hinge": 60, "slide": 0, "lift": 45}[task] == pytest.approx(truth_angle, abs=1.0)
+    assert set(plan.timings) >= {"segment", "generate", "track", "lift", "fit", "grasp"}
+    assert all(c > 100 for c in plan.diagnostics["lifted_per_frame"])
+
+
+def test_no_motion_would_fail_the_same_check(registry):
+    """Guard on the test itself: the identity motion is far outside the tolerance for every task."""
+    for task in ("hinge", "slide", "lift"):
+        plan, scene, _, _ = _plan(registry, f"run.task={task}")
+        truth = scene.ground_truth_motion(8)[-1]
+        centre = np.median(plan.scene_flow.points[0][plan.scene_flow.valid[0]], axis=0)
+        scene.close()
+        assert pose_error(np.eye(4), truth, centre)[0] > 0.05
+
+
+def test_oracle_tracks_are_near_exact(registry):
+    plan, scene, _, _ = _plan(registry, "run.task=lift", "tracker.name=oracle")
+    dt, dr = _last_frame_error(plan, scene)
+    scene.close()
+    assert dt < 0.001 and dr < 0.3
+
+
+def test_a_plan_on_too_few_points_is_flagged_unreliable(registry):
+    plan, scene, _, _ = _plan(registry, "run.task=slide", "planner.num_queries=8", "planner.min_points=12")
+    scene.close()
+    assert not plan.reliable
+    assert any("rests on" in w for w in plan.warnings)
+
+
+class _FreezeTracker:
+    """Loses every point after frame 1 at the image border, as when the part leaves the frame."""
+
+    def __init__(self, inner, border: bool):
+        self.inner, self.border = inner, border
+
+    def track(self, video: RGBDVideo, queries, mask) -> Tracks:
+        tracks = self.inner.track(video, queries, mask)
+        vis = tracks.visible.copy()
+        vis[2:] = False
+        pts = tracks.points.copy()
+        if self.border:
+            pts[1, :, 0] = 0.5
+        return Tracks(pts, vis, source="frozen")
+
+
+@pytest.mark.parametrize(("border", "error"), [(True, PartLeftFrameError), (False, PlanningError)])
+def test_lost_tracks_raise_a_named_error(registry, border, error):
+    plan, scene, backends, cfg = _plan(registry)
+    planner = Planner(backends.segmenter, backends.video_generator, _FreezeTracker(backends.tracker, border),
+                      options=PlannerOptions())
+    with pytest.raises(error, match="frame 2"):
+        planner.plan(scene.observe("front"), scene.task)
+    scene.close()
