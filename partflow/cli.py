@@ -61,6 +61,25 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _split(text: str) -> list[str] | None:
+    return [t.strip() for t in text.split(",") if t.strip()] or None
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from partflow.config import load_config_file, resolve_config
+    from partflow.evaluation import evaluate, parse_seeds
+
+    plugins = load_plugins()
+    _print_failures(plugins)
+    raw = load_config_file(args.config)
+    config = resolve_config(raw, plugins.registry, args.set, source=args.config)
+    summary = evaluate(config, raw, _split(args.tasks), _split(args.cameras), parse_seeds(args.seeds), Path(args.out),
+                       max_replans=args.max_replans, workers=args.workers, progress=not args.no_progress)
+    print(f"{summary['successes']}/{summary['episodes']} episodes succeeded; overall {summary['overall']:.1f}% "
+          f"(mean of task-camera rates). Outputs: {args.out}/results.json, results.md, success.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="partflow", description="Plan robot actions from object-part scene flow.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -76,6 +95,20 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("eval", help="closed-loop benchmark over tasks x cameras x seeds (resumable)",
+                       description="Run the suite's tasks x cameras x seeds in closed loop and write DIR/results.json "
+                                   "(one record per episode), DIR/results.md and DIR/success.png. Running it again on "
+                                   "the same DIR keeps finished episodes and runs only the rest.")
+    _add_config_args(p)
+    p.add_argument("--tasks", default="", help="comma-separated task names (default: all of the suite's)")
+    p.add_argument("--cameras", default="", help="comma-separated camera names (default: all of the suite's)")
+    p.add_argument("--seeds", default="0-24", help="seeds, e.g. 0-24 or 0,3,5-7 (default 0-24)")
+    p.add_argument("--max-replans", type=int, default=10, help="replans after the first plan (default 10)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1; timings are cleanest at 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=cmd_eval)
     return parser
 
 

@@ -1,0 +1,308 @@
+"""The Meta-World suite plugin: parts, robot-less upright renders, the camera model, seeding, mocap stepping, the oracle."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, by anything
+
+import numpy as np
+import pytest
+
+pytest.importorskip("metaworld")
+pytest.importorskip("partflow_metaworld")
+
+import mujoco  # noqa: E402
+from partflow_metaworld.params import MetaWorldParams  # noqa: E402
+from partflow_metaworld.suite import VISUAL_GROUPS, MetaWorldScene, MetaWorldSuite  # noqa: E402
+from partflow_metaworld.tasks import TASKS  # noqa: E402
+from scipy import ndimage  # noqa: E402
+
+from partflow.errors import ConfigError, InputError, PlanningError  # noqa: E402
+from partflow.plugins import load_plugins  # noqa: E402
+
+PAPER_TASKS = ("door-open", "door-close", "basketball", "shelf-place", "button-press", "button-press-topdown",
+               "faucet-close", "faucet-open", "handle-press", "hammer", "assembly")
+
+
+@pytest.fixture(scope="module")
+def suite() -> MetaWorldSuite:
+    return MetaWorldSuite()
+
+
+@pytest.fixture(scope="module")
+def scenes(suite: MetaWorldSuite):
+    """One scene per task, built lazily and shared by the module's tests (building one costs ~0.3 s)."""
+    cache: dict[str, MetaWorldScene] = {}
+
+    def get(task: str) -> MetaWorldScene:
+        if task not in cache:
+            cache[task] = suite.make_scene(task)
+        cache[task].reset(0)
+        return cache[task]
+
+    yield get
+    for scene in cache.values():
+        scene.close()
+
+
+def _project(obs, points: np.ndarray) -> np.ndarray:
+    t = obs.world_from_camera
+    pc = (points - t[:3, 3]) @ t[:3, :3]
+    return pc[:, :2] / pc[:, 2:3] * [obs.intrinsics.fx, obs.intrinsics.fy] + [obs.intrinsics.cx, obs.intrinsics.cy]
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# plugin and parameters
+
+
+def test_plugin_module_is_cheap_and_registers_the_suite() -> None:
+    code = ("import sys, partflow_metaworld.plugin; "
+            "print(any(m in sys.modules for m in ('mujoco', 'metaworld', 'gymnasium')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", "importing the plugin module must not import the simulator"
+    plugins = load_plugins()
+    spec = plugins.registry.get("suite", "metaworld")
+    assert spec.distribution == "partflow-metaworld"
+    assert spec.params is MetaWorldParams
+
+
+def test_params_are_validated() -> None:
+    assert MetaWorldParams().width == 320 and MetaWorldParams().height == 240 and MetaWorldParams().max_steps == 500
+    for bad in ({"width": 0}, {"height": -3}, {"max_steps": 501}, {"max_steps": 0}, {"cameras": ("nope",)},
+                {"cameras": ()}, {"max_depth": 0.0}, {"motion_threshold_m": -1.0}):
+        with pytest.raises(ValueError):
+            MetaWorldParams(**bad)
+    spec = load_plugins().registry.get("suite", "metaworld")
+    with pytest.raises(ConfigError, match="cameras"):
+        spec.build({"cameras": ["topview"]})
+
+
+def test_suite_has_the_papers_tasks(suite: MetaWorldSuite) -> None:
+    assert suite.tasks == PAPER_TASKS
+    assert all(TASKS[t].env_name == f"{t}-v3" for t in PAPER_TASKS)
+    with pytest.raises(ConfigError, match="door-open"):
+        suite.make_scene("door-opne")
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# parts and rendering
+
+
+@pytest.mark.parametrize("task", PAPER_TASKS)
+def test_part_mask_is_non_empty_from_every_camera(scenes, task: str) -> None:
+    scene = scenes(task)
+    assert scene.task == TASKS[task].sentence
+    assert set(scene.part_ids()) <= set(scene.tracked_geom_ids())
+    assert np.all(scene.model.geom_group[scene.part_ids()] <= 2)
+    for camera in scene.cameras:
+        obs = scene.observe(camera)
+        assert obs.rgb.shape == (240, 320, 3) and obs.depth.dtype == np.float32
+        assert obs.segmentation.dtype == np.int32 and obs.camera == camera
+        part = scene.part_mask(obs.segmentation)
+        assert part.sum() >= 20, f"{task}/{camera}: the part mask has only {part.sum()} pixels"
+        assert np.all(scene.tracked_mask(obs.segmentation)[part])
+        assert np.all(obs.depth[part] > 0)
+        assert not np.isin(obs.segmentation, scene.robot_geom_ids()).any(), f"{task}/{camera}: robot pixels"
+        assert np.all(obs.depth[obs.segmentation < 0] == 0), "background depth must be 0 (no measurement)"
+
+
+def test_robot_is_hidden_from_perception_but_simulated(scenes) -> None:
+    scene = scenes("door-open")
+    before = {c: scene.observe(c) for c in scene.cameras}
+    hand_before = scene.hand_pose()[:3, 3].copy()
+    target = scene.mocap_pose()[0] + np.array([0.08, -0.05, 0.08])  # up and away, in free space
+    for _ in range(25):
+        scene.step_mocap(target, gripper=1.0)
+    assert np.linalg.norm(scene.hand_pose()[:3, 3] - hand_before) > 0.05, "the arm did not move"
+    for camera, obs in before.items():
+        after = scene.observe(camera)
+        np.testing.assert_array_equal(after.depth, obs.depth)
+        np.testing.assert_array_equal(after.rgb, obs.rgb)
+        np.testing.assert_array_equal(after.segmentation, obs.segmentation)
+    with_robot = scene.render_rgb("corner", show_robot=True)
+    assert np.mean(np.any(with_robot != before["corner"].rgb, axis=-1)) > 0.05, "the robot should show in a debug render"
+
+
+def test_images_are_upright(scenes) -> None:
+    scene = scenes("door-open")
+    table_body = scene.model.body("tablelink").id
+    table = [g for g in range(scene.model.ngeom) if scene.model.geom_bodyid[g] == table_body
+             and scene.model.geom_group[g] in VISUAL_GROUPS]
+    for camera in scene.cameras:
+        obs = scene.observe(camera)
+        base = np.array([[0.0, 0.7, 0.0], [0.1, 0.6, 0.0]])
+        rows_low, rows_high = _project(obs, base)[:, 1], _project(obs, base + [0.0, 0.0, 0.3])[:, 1]
+        assert np.all(rows_high < rows_low - 5), f"{camera}: world up does not point up in the image"
+        table_rows = np.nonzero(np.isin(obs.segmentation, table))[0]
+        door_rows = np.nonzero(scene.tracked_mask(obs.segmentation))[0]
+        assert table_rows.mean() > door_rows.mean(), f"{camera}: the door should stand above the table"
+    corner = scene.observe("corner")
+    assert np.nonzero(np.isin(corner.segmentation, table))[0].mean() > corner.rgb.shape[0] / 2
+
+
+@pytest.mark.parametrize("task", ["door-open", "faucet-open", "hammer"])
+def test_camera_model_matches_mj_ray(scenes, task: str) -> None:
+    """Back-project part pixels with the intrinsics/extrinsics and compare with MuJoCo's own ray casting."""
+    scene = scenes(task)
+    groups = np.zeros(6, dtype=np.uint8)
+    groups[list(VISUAL_GROUPS)] = 1
+    hit_geom = np.zeros(1, dtype=np.int32)
+    rng = np.random.default_rng(0)
+    for camera in scene.cameras:
+        obs = scene.observe(camera)
+        k, t = obs.intrinsics, obs.world_from_camera
+        assert k.fx == pytest.approx(0.5 * k.height / np.tan(np.deg2rad(scene.model.cam_fovy[
+            scene.model.camera(camera).id]) / 2))
+        interior = ndimage.binary_erosion(scene.part_mask(obs.segmentation))  # silhouette pixels are ambiguous
+        ys, xs = np.nonzero(interior)
+        assert len(xs) >= 5
+        pick = rng.choice(len(xs), size=min(25, len(xs)), replace=False)
+        for u, v in zip(xs[pick], ys[pick]):
+            d = float(obs.depth[v, u])
+            point = t[:3, :3] @ np.array([(u - k.cx) / k.fx * d, (v - k.cy) / k.fy * d, d]) + t[:3, 3]
+            direction = (point - t[:3, 3]) / np.linalg.norm(point - t[:3, 3])
+            dist = mujoco.mj_ray(scene.model, scene.data, t[:3, 3], direction, groups, 1, -1, hit_geom)
+            hit = t[:3, 3] + dist * direction
+            assert hit_geom[0] == obs.segmentation[v, u]
+            assert np.linalg.norm(hit - point) < 0.002, f"{task}/{camera} pixel {(u, v)}: depth off by >2 mm"
+            np.testing.assert_allclose(_project(obs, hit[None])[0], [u, v], atol=0.01)
+
+
+def test_known_body_projects_into_its_mask(scenes) -> None:
+    scene = scenes("shelf-place")  # the block: a small box whose centre is inside its silhouette from every camera
+    centre = scene.tracked_pose()[:3, 3]
+    for camera in scene.cameras:
+        obs = scene.observe(camera)
+        u, v = np.round(_project(obs, centre[None])[0]).astype(int)
+        assert scene.part_mask(obs.segmentation)[v, u], f"{camera}: block centre projects off the block"
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# episodes
+
+
+def test_reset_is_seeded_and_reproducible(scenes) -> None:
+    scene = scenes("button-press")
+
+    def layout() -> tuple[np.ndarray, ...]:
+        return scene.data.qpos.copy(), scene.model.body_pos.copy(), np.array(scene.env._target_pos, dtype=float)
+
+    scene.reset(3)
+    first = layout()
+    image = scene.observe("corner").rgb
+    for _ in range(10):
+        scene.step_mocap(scene.mocap_pose()[0] + [0.0, 0.01, -0.01], gripper=1.0)
+    scene.reset(4)
+    other = layout()
+    scene.reset(3)
+    again = layout()
+    assert scene.steps_taken == 0 and scene.seed == 3
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(scene.observe("corner").rgb, image)
+    assert not all(np.array_equal(a, b) for a, b in zip(first, other)), "different seeds gave the same episode"
+    with pytest.raises(InputError):
+        scene.reset(-1)
+
+
+def test_step_mocap_counts_steps_and_stops_at_the_cap() -> None:
+    scene = MetaWorldSuite(MetaWorldParams(max_steps=3)).make_scene("handle-press")
+    try:
+        assert (scene.steps_taken, scene.max_steps, scene.done) == (0, 3, False)
+        low, high = scene.mocap_bounds
+        for i in range(3):
+            assert scene.step_mocap(high + 1.0, np.array([1.0, 0.0, 1.0, 0.0]), gripper=0.5) is False
+            assert scene.steps_taken == i + 1
+        np.testing.assert_allclose(scene.data.mocap_pos[0], high)  # clipped to Meta-World's mocap box
+        assert scene.done and "success" in scene.last_info
+        with pytest.raises(PlanningError, match="reset"):
+            scene.step_mocap(low)
+        scene.reset(1)
+        assert scene.steps_taken == 0
+    finally:
+        scene.close()
+    with pytest.raises(PlanningError, match="closed"):
+        scene.observe("corner")
+
+
+@pytest.mark.filterwarnings("ignore:Constant\\(s\\) may be too high:UserWarning")
+def test_success_is_metaworlds_flag(scenes) -> None:
+    from metaworld.policies import ENV_POLICY_MAP
+
+    scene = scenes("button-press-topdown")
+    policy = ENV_POLICY_MAP["button-press-topdown-v3"]()
+    assert not scene.success()
+    obs = scene._current_obs()
+    for _ in range(150):
+        obs, _, _, _, info = scene.env.step(np.clip(policy.get_action(obs.copy()), -1, 1))
+        assert scene.success() == bool(info["success"])
+        if info["success"]:
+            break
+    assert scene.success() and 0 < scene.steps_taken < 150
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# oracle future
+
+
+def test_oracle_future_door_open(scenes) -> None:
+    scene = scenes("door-open")
+    for _ in range(2):
+        scene.step_mocap(scene.mocap_pose()[0], gripper=-1.0)
+    before = scene.observe("corner")
+    state = (scene.data.qpos.copy(), scene.data.qvel.copy(), scene.data.qacc_warmstart.copy())
+    steps, success = scene.steps_taken, scene.success()
+
+    video = scene.oracle_future("corner", num_frames=16)
+    info = scene.last_oracle_info
+
+    # the expert solved the task in the copy, and nothing of that leaked into the episode
+    assert info["expert_success"] and info["success_step"] is not None
+    after = scene.observe("corner")
+    np.testing.assert_array_equal(after.rgb, before.rgb)
+    np.testing.assert_array_equal(after.depth, before.depth)
+    for a, b in zip(state, (scene.data.qpos, scene.data.qvel, scene.data.qacc_warmstart)):
+        np.testing.assert_array_equal(a, b)
+    assert scene.steps_taken == steps and scene.success() == success
+
+    # the video: frame 0 is the observation, then the door opening, robot-less, with the part mask and poses
+    assert video.oracle and video.source == "oracle-rollout" and video.num_frames == 17
+    np.testing.assert_array_equal(video.rgb[0], before.rgb)
+    np.testing.assert_array_equal(video.depth[0], before.depth)
+    np.testing.assert_array_equal(video.world_from_camera, before.world_from_camera)
+    assert video.masks is not None and video.masks.sum(axis=(1, 2)).min() > 20
+    np.testing.assert_array_equal(video.masks[0], scene.part_mask(before.segmentation))
+    np.testing.assert_allclose(video.part_poses[0], scene.tracked_pose())
+    rel = [video.part_poses[0][:3, :3].T @ p[:3, :3] for p in video.part_poses]
+    angles = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    assert angles[1] > 1.0 and angles[-1] > 30.0, f"the door should swing open, turned {angles.round(1)} deg"
+    assert np.all(np.diff(angles) > -1.0), "the door opening should be monotonic"
+    assert info["frame_steps"][1] == info["first_motion_step"] and info["frame_steps"][-1] == info["success_step"]
+
+    # the episode continues bit for bit as if the rollout had not happened
+    def run(n: int) -> np.ndarray:
+        for _ in range(n):
+            scene.step_mocap(scene.mocap_pose()[0] + [0.0, 0.0, -0.005], gripper=1.0)
+        return scene.data.qpos.copy()
+
+    with_oracle = run(5)
+    scene.reset(0)
+    for _ in range(2):
+        scene.step_mocap(scene.mocap_pose()[0], gripper=-1.0)
+    np.testing.assert_array_equal(run(5), with_oracle)
+
+
+def test_oracle_future_checks_its_options(scenes) -> None:
+    scene = scenes("faucet-open")
+    with pytest.raises(InputError, match="valid options"):
+        scene.oracle_future("corner", 4, nonsense=1)
+    with pytest.raises(InputError, match="horizon"):
+        scene.oracle_future("corner", 4, horizon=10_000)
+    with pytest.raises(InputError, match="camera"):
+        scene.oracle_future("topview", 4)
+    video = scene.oracle_future("corner2", 4, horizon=20, stop_at_success=False)  # too short to reach success
+    assert video.num_frames == 5 and not scene.last_oracle_info["expert_success"]
+    assert scene.last_oracle_info["frame_steps"][-1] == 20
