@@ -40,6 +40,8 @@ class PlannerOptions:
     min_inlier_fraction: float = 0.5
     max_rmse_m: float = 0.01
     """A fit whose inlier RMSE exceeds this makes the plan unreliable."""
+    grasp_candidates: int = 5
+    """With an embodiment, the best of this many ranked grasps whose whole trajectory is reachable is used."""
     scene_cloud_stride: int = 2
     """Pixel stride of the scene cloud handed to the grasp detector for collision checks."""
     border_margin_px: float = 3.0
@@ -136,15 +138,26 @@ class Planner:
             fits, steps = self._fit_motion(flow.points, flow.valid, tracks, video, warnings)
             part_poses = accumulate(steps)
         with _timed(timings, "grasp"):
-            grasp, initial = self._initial_pose(observation, mask, part_poses, warnings)
-        trajectory = apply_motion(initial, steps)
+            grasps = self._grasp_candidates(observation, mask, part_poses)
+            candidates = [(g, g.pose) for g in grasps] if grasps else [self._part_frame(observation, mask)]
         flange = None
+        grasp, initial = candidates[0]
+        trajectory = apply_motion(initial, steps)
         if self.embodiment is not None:
+            # the best-ranked grasp whose whole trajectory the embodiment can reach
             with _timed(timings, "ik"):
-                flange, unreachable = self._check_reach(trajectory)
+                tried = []
+                for grasp, initial in candidates[: opts.grasp_candidates]:
+                    trajectory = apply_motion(initial, steps)
+                    flange, unreachable = self._check_reach(trajectory)
+                    tried.append((grasp, trajectory, flange, unreachable))
+                    if not unreachable:
+                        break
+                grasp, trajectory, flange, unreachable = min(tried, key=lambda t: len(t[3]))
             if unreachable:
                 warnings.append(f"{len(unreachable)} of {len(trajectory)} waypoints are unreachable for the embodiment "
-                                f"(first: waypoint {unreachable[0][0]}: {unreachable[0][1]})")
+                                f"with each of the {len(tried)} best grasps (first: waypoint {unreachable[0][0]}: "
+                                f"{unreachable[0][1]})")
 
         diagnostics = {
             "mask_area_px": mask.area,
@@ -221,19 +234,25 @@ class Planner:
         raise PlanningError(f"frame {n}: only {count} tracked points survive in both frames (need >= 3): "
                             f"{int(tracks.visible[n].sum())} of {tracks.num_points} tracks are still visible")
 
-    def _initial_pose(self, observation: Observation, mask: PartMask, part_poses: np.ndarray,
-                      warnings: list[str]) -> tuple[Grasp | None, np.ndarray]:
-        opts = self.options
+    def _part_frame(self, observation: Observation, mask: PartMask) -> tuple[None, np.ndarray]:
+        """Without a grasp detector the trajectory is the part's own frame: its centre, world-aligned axes."""
+        points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera, mask.mask)
+        if len(points) == 0:
+            raise PlanningError("the part mask covers no pixel with valid depth")
+        pose = np.eye(4)
+        pose[:3, 3] = np.median(points, axis=0)
+        return None, pose
+
+    def _grasp_candidates(self, observation: Observation, mask: PartMask, part_poses: np.ndarray) -> list[Grasp] | None:
+        """Ranked grasps from the detector (None when no detector or no embodiment is configured)."""
+        if self.grasp_detector is None or self.embodiment is None:
+            return None
         part_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera, mask.mask)
         if len(part_points) == 0:
             raise PlanningError("the part mask covers no pixel with valid depth")
-        if self.grasp_detector is None or self.embodiment is None:
-            pose = np.eye(4)
-            pose[:3, 3] = np.median(part_points, axis=0)
-            return None, pose
         scene_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera,
-                                       stride=opts.scene_cloud_stride)
+                                       stride=self.options.scene_cloud_stride)
         grasps = self.grasp_detector.detect(part_points, scene_points, self.embodiment.gripper_model(), part_poses)
         if not grasps:
             raise PlanningError("the grasp detector returned no grasp")
-        return grasps[0], grasps[0].pose
+        return grasps

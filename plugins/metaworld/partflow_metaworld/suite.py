@@ -46,7 +46,8 @@ HIDDEN_GROUP = 5
 VISUAL_GROUPS = (0, 1, 2)
 """Geom groups that are rendered (and that :func:`mujoco.mj_ray` checks should use); collision geoms are group 4."""
 
-ORACLE_OPTIONS = ("motion_threshold_m", "motion_threshold_deg", "motion_reference", "horizon", "stop_at_success")
+ORACLE_OPTIONS = ("motion_threshold_m", "motion_threshold_deg", "motion_reference", "horizon", "stop_at_success",
+                  "spacing")
 """Keyword options :meth:`MetaWorldScene.oracle_future` accepts."""
 
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
@@ -500,6 +501,11 @@ class MetaWorldScene(Scene):
                  or _rotation_angle_deg(ref[:3, :3].T @ poses[k][:3, :3]) > thr_deg]
         last = success_step if success_step is not None else len(poses) - 1
         first = moved[0] if moved and moved[0] <= last else min(1, last)
+        spacing = options.get("spacing", "motion")
+        if spacing not in ("motion", "uniform"):
+            raise InputError(f"spacing must be 'motion' or 'uniform', got {spacing!r}")
+        if spacing == "uniform":  # over the whole rollout, approach included (the naive choice, for comparison)
+            first = min(1, last)
         steps = [0] + [int(round(s)) for s in np.linspace(first, last, int(num_frames))]
 
         n = len(steps)

@@ -1,0 +1,1 @@
+"""The Sawyer embodiment for partflow (Meta-World's MuJoCo model)."""

@@ -1,0 +1,103 @@
+"""Sawyer arm kinematics on Meta-World's MuJoCo model: forward kinematics of the hand and damped-least-squares IK."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from partflow.errors import InputError, UnreachableError
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco  # noqa: E402
+
+ARM_JOINTS = tuple(f"right_j{i}" for i in range(7))
+HAND_BODY = "hand"
+
+
+def standalone_model() -> mujoco.MjModel:
+    """The Sawyer in Meta-World's plain reach scene, for kinematics without an episode."""
+    import metaworld
+
+    path = Path(metaworld.__file__).parent / "assets" / "sawyer_xyz" / "sawyer_reach_v3.xml"
+    return mujoco.MjModel.from_xml_path(str(path))
+
+
+class SawyerKinematics:
+    """FK/IK of the ``hand`` body over the seven arm joints, on a private MjData (the episode's state is untouched)."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        self.data = mujoco.MjData(model)
+        try:
+            joints = [model.joint(name) for name in ARM_JOINTS]
+            self.hand = model.body(HAND_BODY).id
+        except KeyError as exc:
+            raise InputError(f"the MuJoCo model has no Sawyer arm ({exc}); is this a Meta-World scene?") from exc
+        self.qpos_adr = np.array([j.qposadr[0] for j in joints])
+        self.dof_adr = np.array([j.dofadr[0] for j in joints])
+        self.lower = np.array([j.range[0] for j in joints])
+        self.upper = np.array([j.range[1] for j in joints])
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+
+    def set_base_state(self, qpos: np.ndarray) -> None:
+        """Copy an episode's full qpos (objects included) so FK/IK see the same scene configuration."""
+        self.data.qpos[:] = qpos
+
+    def forward(self, joints: np.ndarray) -> np.ndarray:
+        """World pose (4x4) of the hand for arm ``joints`` (7,)."""
+        q = np.asarray(joints, dtype=np.float64)
+        if q.shape != (7,) or not np.all(np.isfinite(q)):
+            raise InputError(f"Sawyer joints must be 7 finite numbers, got {q.tolist()}")
+        self.data.qpos[self.qpos_adr] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        pose = np.eye(4)
+        pose[:3, :3] = self.data.xmat[self.hand].reshape(3, 3)
+        pose[:3, 3] = self.data.xpos[self.hand]
+        return pose
+
+    def _error(self, target: np.ndarray) -> tuple[np.ndarray, float, float]:
+        current = np.eye(4)
+        current[:3, :3] = self.data.xmat[self.hand].reshape(3, 3)
+        current[:3, 3] = self.data.xpos[self.hand]
+        dp = target[:3, 3] - current[:3, 3]
+        dr = Rotation.from_matrix(target[:3, :3] @ current[:3, :3].T).as_rotvec()
+        return np.concatenate([dp, dr]), float(np.linalg.norm(dp)), float(np.rad2deg(np.linalg.norm(dr)))
+
+    def inverse(self, target: np.ndarray, initial: np.ndarray | None = None, *, tol_m: float = 0.002,
+                tol_deg: float = 1.0, max_iterations: int = 100, restarts: int = 4, damping: float = 0.02,
+                seed: int = 0) -> np.ndarray:
+        """Arm joints whose hand pose is within tolerance of ``target``; damped least squares on the 6D pose error
+        with joint limits, restarted from random configurations. Raises UnreachableError when no start converges."""
+        target = np.asarray(target, dtype=np.float64)
+        if target.shape != (4, 4) or not np.all(np.isfinite(target)):
+            raise InputError(f"IK target must be a finite 4x4 pose, got shape {target.shape}")
+        rng = np.random.default_rng(seed)
+        starts = [np.clip(initial, self.lower, self.upper)] if initial is not None else []
+        starts.append(np.clip(self.data.qpos[self.qpos_adr].copy(), self.lower, self.upper))
+        starts += [rng.uniform(self.lower, self.upper) for _ in range(restarts)]
+        best = (np.inf, np.inf, None)
+        for q0 in starts:
+            q = q0.copy()
+            for _ in range(max_iterations):
+                self.data.qpos[self.qpos_adr] = q
+                mujoco.mj_kinematics(self.model, self.data)
+                err, dp, dr = self._error(target)
+                if dp < tol_m and dr < tol_deg:
+                    return q
+                mujoco.mj_comPos(self.model, self.data)
+                mujoco.mj_jacBody(self.model, self.data, self._jacp, self._jacr, self.hand)
+                jac = np.vstack([self._jacp[:, self.dof_adr], self._jacr[:, self.dof_adr]])
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + damping**2 * np.eye(6), err)
+                step = np.linalg.norm(dq)
+                if step > 0.5:
+                    dq *= 0.5 / step
+                q = np.clip(q + dq, self.lower, self.upper)
+            if dp + dr / 100 < best[0] + best[1] / 100:
+                best = (dp, dr, q)
+        raise UnreachableError(
+            f"Sawyer IK found no joint solution for the hand at {np.round(target[:3, 3], 3).tolist()} "
+            f"(best: {1000 * best[0]:.1f} mm / {best[1]:.1f} deg off after {len(starts)} starts)")

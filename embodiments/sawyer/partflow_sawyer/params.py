@@ -1,0 +1,44 @@
+"""Parameters of the Sawyer embodiment (a light module: no MuJoCo import)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class SawyerParams:
+    """IK tolerances and the execution profile (approach, grasp, follow)."""
+
+    ik_tolerance_m: float = 0.001
+    ik_tolerance_deg: float = 0.5
+    ik_max_iterations: int = 200
+    ik_restarts: int = 4
+    ik_damping: float = 0.02
+    pregrasp_distance_m: float = 0.08
+    """Stand-off along the approach axis before moving in to grasp or touch."""
+    clearance_m: float = 0.06
+    """Height above the pre-grasp (and the current hand) at which the hand crosses over the scene."""
+    approach_step_m: float = 0.006
+    """Commanded motion per env step on the final approach (slow, so the fingers do not knock the part away)."""
+    move_step_m: float = 0.012
+    move_step_deg: float = 4.0
+    close_steps: int = 12
+    """Env steps spent closing the fingers on a grasp."""
+    settle_steps: int = 8
+    push_lead_m: float = 0.03
+    """For a contact plan, how far past the last waypoint the command leads along the push (the fingertips lag
+    the command against a spring-loaded part such as a button)."""
+    stall_distance_m: float = 0.04
+    stall_steps: int = 25
+    """Following stops as 'stalled' when the hand lags the command by stall_distance_m for stall_steps steps."""
+
+    def __post_init__(self) -> None:
+        for key in ("ik_tolerance_m", "ik_tolerance_deg", "ik_damping", "approach_step_m", "move_step_m",
+                    "move_step_deg", "stall_distance_m"):
+            if getattr(self, key) <= 0:
+                raise ValueError(f"{key} must be positive, got {getattr(self, key)}")
+        for key in ("ik_max_iterations", "close_steps", "stall_steps"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+        if self.ik_restarts < 0 or self.settle_steps < 0 or self.pregrasp_distance_m < 0 or self.clearance_m < 0:
+            raise ValueError("ik_restarts, settle_steps, pregrasp_distance_m and clearance_m must be >= 0")
