@@ -80,6 +80,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_benchmarks(args: argparse.Namespace) -> int:
+    from partflow.benchmarks import write_benchmarks
+
+    path = write_benchmarks(Path(args.results), Path(args.out))
+    print(f"wrote {path} from {args.results}/*/results.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="partflow", description="Plan robot actions from object-part scene flow.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -109,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("benchmarks", help="regenerate BENCHMARKS.md from results/*/results.json",
+                       description="Regenerate BENCHMARKS.md from the results.json files that partflow eval wrote.")
+    p.add_argument("--results", default="results", help="folder of eval output folders (default: results)")
+    p.add_argument("--out", default="BENCHMARKS.md", help="file to write (default: BENCHMARKS.md)")
+    p.set_defaults(func=cmd_benchmarks)
     return parser
 
 

@@ -113,6 +113,11 @@ class Embodiment(Backend):
 
     role = "embodiment"
 
+    def approach_distance(self) -> float:
+        """Stand-off (metres, along the grasp's approach axis) from which the embodiment moves in to grasp; the
+        planner checks that this pre-grasp pose is reachable too."""
+        return 0.0
+
     @abstractmethod
     def gripper_model(self) -> GripperModel:
         """The finger collision model the grasp detector checks candidates with."""

@@ -40,7 +40,7 @@ class PlannerOptions:
     min_inlier_fraction: float = 0.5
     max_rmse_m: float = 0.01
     """A fit whose inlier RMSE exceeds this makes the plan unreliable."""
-    grasp_candidates: int = 5
+    grasp_candidates: int = 20
     """With an embodiment, the best of this many ranked grasps whose whole trajectory is reachable is used."""
     scene_cloud_stride: int = 2
     """Pixel stride of the scene cloud handed to the grasp detector for collision checks."""
@@ -153,11 +153,11 @@ class Planner:
                     tried.append((grasp, trajectory, flange, unreachable))
                     if not unreachable:
                         break
-                grasp, trajectory, flange, unreachable = min(tried, key=lambda t: len(t[3]))
+                # none fully reachable: keep the one that gets furthest, for the record
+                grasp, trajectory, flange, unreachable = max(tried, key=lambda t: sum(q is not None for q in t[2]))
             if unreachable:
-                warnings.append(f"{len(unreachable)} of {len(trajectory)} waypoints are unreachable for the embodiment "
-                                f"with each of the {len(tried)} best grasps (first: waypoint {unreachable[0][0]}: "
-                                f"{unreachable[0][1]})")
+                warnings.append(f"the trajectory of each of the {len(tried)} best grasps leaves the embodiment's reach "
+                                f"(best: waypoint {unreachable[0][0]} of {len(trajectory)}: {unreachable[0][1]})")
 
         diagnostics = {
             "mask_area_px": mask.area,
@@ -213,13 +213,24 @@ class Planner:
         joints: list[np.ndarray | None] = []
         failures: list[tuple[int, str]] = []
         previous = None
+        standoff = self.embodiment.approach_distance()
+        if standoff > 0:  # the pre-grasp pose comes first: an approach the arm cannot start is no better
+            pre = trajectory[0].copy()
+            pre[:3, 3] -= standoff * pre[:3, 2]
+            try:
+                previous = self.embodiment.solve_ik(pre @ offset_inv)
+            except UnreachableError as exc:
+                return [None] * len(trajectory), [(0, f"pre-grasp {standoff:.2f} m back: {exc}")]
         for n, pose in enumerate(trajectory):
             try:
                 previous = self.embodiment.solve_ik(pose @ offset_inv, previous)
                 joints.append(previous)
             except UnreachableError as exc:
-                joints.append(None)
+                # the first unreachable waypoint rules the candidate out: the rest are not solved (IK restarts on
+                # unreachable poses are the expensive case)
+                joints.extend([None] * (len(trajectory) - n))
                 failures.append((n, str(exc)))
+                break
         return joints, failures
 
     def _raise_lost(self, n: int, count: int, tracks: Tracks, video: RGBDVideo) -> None:

@@ -51,4 +51,4 @@ def test_the_discovered_embodiment_is_used_by_the_planner(installed, tmp_path):
     small = _plan(env, tmp_path / "small", "embodiment.workspace_max=[0.0, 0.0, 0.1]")
     assert not small["reliable"]
     assert small["diagnostics"]["reachable_waypoints"] == 0
-    assert any("unreachable" in w for w in small["warnings"])
+    assert any("leaves the embodiment's reach" in w for w in small["warnings"])

@@ -68,6 +68,9 @@ class SawyerEmbodiment(Embodiment):
     def flange_from_gripper(self) -> np.ndarray:
         return FLANGE_FROM_GRIPPER.copy()
 
+    def approach_distance(self) -> float:
+        return self.params.pregrasp_distance_m
+
     @property
     def kinematics(self):
         from partflow_sawyer.kinematics import SawyerKinematics, standalone_model

@@ -1,0 +1,74 @@
+"""`partflow eval` on Meta-World: a CI-sized closed-loop smoke test, the results files, and resuming after a kill."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("metaworld")
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "examples" / "metaworld-oracle.toml"
+SMOKE_TASKS = "door-close,button-press-topdown,faucet-open"
+
+
+def _eval(out: Path, *args: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "partflow.cli", "eval", "--config", str(CONFIG), "--out", str(out), "--no-progress",
+           *args]
+    return subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
+
+
+def test_smoke_three_tasks_one_camera_two_seeds(tmp_path):
+    run = _eval(tmp_path, "--tasks", SMOKE_TASKS, "--cameras", "corner", "--seeds", "0-1")
+    assert run.returncode == 0, run.stderr
+    results = json.loads((tmp_path / "results.json").read_text())
+    episodes = results["episodes"]
+    assert len(episodes) == 6
+    for e in episodes:
+        assert {"task", "camera", "seed", "success", "replans", "steps", "timings"} <= set(e)
+        assert isinstance(e["success"], bool) and 0 <= e["steps"] <= 500
+        stages = " ".join(e["timings"])
+        for stage in ("segment", "generate", "track", "fit", "grasp", "execute"):
+            assert stage in stages
+    assert sum(e["success"] for e in episodes) >= 5, [(e["task"], e["seed"], e["attempts"]) for e in episodes]
+    assert "paper (GT masks)" in (tmp_path / "results.md").read_text()
+    assert (tmp_path / "success.png").stat().st_size > 1000
+    assert (tmp_path / "config.toml").is_file()
+
+
+def test_an_interrupted_eval_resumes_without_rerunning_finished_episodes(tmp_path):
+    args = ("--tasks", "door-close", "--cameras", "corner", "--seeds", "0-3")
+    cmd = [sys.executable, "-m", "partflow.cli", "eval", "--config", str(CONFIG), "--out", str(tmp_path),
+           "--no-progress", *args]
+    proc = subprocess.Popen(cmd, env={**os.environ, "MUJOCO_GL": "egl"}, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    results = tmp_path / "results.json"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if results.exists() and json.loads(results.read_text())["episodes"]:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    first = json.loads(results.read_text())["episodes"]
+    assert 1 <= len(first) < 4, "the kill should land mid-run"
+    run = _eval(tmp_path, *args)
+    assert run.returncode == 0, run.stderr
+    after = json.loads(results.read_text())["episodes"]
+    assert len(after) == 4
+    kept = {(e["seed"], e["wall_s"]) for e in first}
+    assert kept <= {(e["seed"], e["wall_s"]) for e in after}, "finished episodes must be kept, not rerun"
+
+
+def test_resuming_with_another_config_is_refused(tmp_path):
+    assert _eval(tmp_path, "--tasks", "door-close", "--cameras", "corner", "--seeds", "0").returncode == 0
+    run = _eval(tmp_path, "--tasks", "door-close", "--cameras", "corner", "--seeds", "0", "--set",
+                "planner.num_queries=50")
+    assert run.returncode == 2 and "different config" in run.stderr
