@@ -80,6 +80,40 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from partflow.closed_loop import run_episode
+    from partflow.config import atomic_write_text, load_config
+    from partflow.session import build_backends, open_scene
+    from partflow.viz import ExecutionRecorder, save_plan_figure
+
+    plugins = load_plugins()
+    _print_failures(plugins)
+    config = load_config(args.config, plugins.registry, args.set)
+    out = Path(args.out)
+    config.write(out)
+    backends = build_backends(config, plugins.registry)
+    scene = open_scene(backends, config)
+    camera = config.run.camera or scene.cameras[0]
+    task = config.run.task or backends.suite.tasks[0]
+    recorder = ExecutionRecorder(scene, camera, every=args.film_every)
+    try:
+        result = run_episode(backends, config, scene, task, camera, config.run.seed, max_replans=args.max_replans,
+                             on_plan=lambda k, plan: save_plan_figure(plan, out / f"plan_{k}.png",
+                                                                     title=f"{task} / {camera} / seed {config.run.seed}"
+                                                                           f": plan {k}"))
+        film = recorder.save(out / "execution.png", title=f"{task} / {camera} / seed {config.run.seed}: "
+                                                        f"{'SUCCESS' if result.success else 'failure'}")
+    finally:
+        recorder.detach()
+        scene.close()
+    record = {**result.to_dict(), "oracles": config.oracles()}
+    atomic_write_text(out / "episode.json", json.dumps(record, indent=2) + "\n")
+    print(f"{task} / {camera} / seed {config.run.seed}: {'SUCCESS' if result.success else 'FAILURE'} after "
+          f"{result.replans} replans and {result.steps} env steps. Wrote {out}/episode.json, {out}/plan_*.png"
+          + (f", {film}" if film else ""))
+    return 0
+
+
 def cmd_benchmarks(args: argparse.Namespace) -> int:
     from partflow.benchmarks import write_benchmarks
 
@@ -103,6 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("run", help="plan and execute one closed-loop episode and write its pictures",
+                       description="Plan and execute one episode of the configured suite (run.task, run.camera, "
+                                   "run.seed) in closed loop; write DIR/episode.json, one DIR/plan_K.png per plan "
+                                   "(frames with the tracked part, scene flow, grasp, trajectory) and DIR/execution.png "
+                                   "(the robot executing, where the suite can show it).")
+    _add_config_args(p)
+    p.add_argument("--max-replans", type=int, default=10, help="replans after the first plan (default 10)")
+    p.add_argument("--film-every", type=int, default=10, help="env steps between execution frames (default 10)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("eval", help="closed-loop benchmark over tasks x cameras x seeds (resumable)",
                        description="Run the suite's tasks x cameras x seeds in closed loop and write DIR/results.json "

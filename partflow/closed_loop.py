@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -41,8 +42,10 @@ class EpisodeResult:
 
 
 def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: str, camera: str, seed: int,
-                max_replans: int = 10, max_steps: int | None = None) -> EpisodeResult:
-    """Run one closed-loop episode of ``task`` on ``scene``, already reset with ``seed``."""
+                max_replans: int = 10, max_steps: int | None = None,
+                on_plan: Callable[[int, Plan], None] | None = None) -> EpisodeResult:
+    """Run one closed-loop episode of ``task`` on ``scene``, already reset with ``seed``; ``on_plan(attempt, plan)``
+    is called with every plan before it is executed (for pictures)."""
     if backends.embodiment is None:
         raise ConfigError("closed-loop execution needs an [embodiment] in the config")
     cap = max_steps if max_steps is not None else int(getattr(scene, "max_steps", 500))
@@ -63,6 +66,8 @@ def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: 
         try:
             plan: Plan = planner.plan(scene.observe(camera), scene.task)
             timings.update(plan.timings)
+            if on_plan is not None:
+                on_plan(attempt, plan)
             record.update(reliable=plan.reliable, warnings=plan.warnings[:5], grasp_kind=plan.grasp and plan.grasp.kind)
             t0 = time.perf_counter()
             result = backends.embodiment.execute(scene, plan, cap - steps)

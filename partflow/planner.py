@@ -15,9 +15,9 @@ from scipy.ndimage import binary_erosion
 
 from partflow.errors import InputError, PartLeftFrameError, PlanningError, UnreachableError
 from partflow.geometry.camera import depth_edges, depth_to_points
-from partflow.geometry.rigid import RigidFitOptions, fit_rigid
+from partflow.geometry.rigid import RigidFitOptions, fit_rigid, rotation_angle_deg
 from partflow.geometry.scene_flow import LiftOptions, lift_tracks
-from partflow.geometry.trajectory import accumulate, apply_motion
+from partflow.geometry.trajectory import accumulate, apply_motion, carry_point
 from partflow.interfaces import Embodiment, GraspDetector, Segmenter, Tracker, VideoGenerator
 from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidFit, Tracks
 
@@ -40,6 +40,9 @@ class PlannerOptions:
     min_inlier_fraction: float = 0.5
     max_rmse_m: float = 0.01
     """A fit whose inlier RMSE exceeds this makes the plan unreliable."""
+    max_step_rotation_deg: float = 30.0
+    """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
+    fingers of the expert's video): the trajectory then carries the grasp point along the part, orientation fixed."""
     grasp_candidates: int = 20
     """With an embodiment, the best of this many ranked grasps whose whole trajectory is reachable is used."""
     scene_cloud_stride: int = 2
@@ -137,18 +140,20 @@ class Planner:
         with _timed(timings, "fit"):
             fits, steps = self._fit_motion(flow.points, flow.valid, tracks, video, warnings)
             part_poses = accumulate(steps)
+        carry_rotation = all(rotation_angle_deg(t) <= opts.max_step_rotation_deg for t in steps)
         with _timed(timings, "grasp"):
             grasps = self._grasp_candidates(observation, mask, part_poses)
             candidates = [(g, g.pose) for g in grasps] if grasps else [self._part_frame(observation, mask)]
         flange = None
         grasp, initial = candidates[0]
-        trajectory = apply_motion(initial, steps)
+        follow = apply_motion if carry_rotation else carry_point
+        trajectory = follow(initial, steps)
         if self.embodiment is not None:
             # the best-ranked grasp whose whole trajectory the embodiment can reach
             with _timed(timings, "ik"):
                 tried = []
                 for grasp, initial in candidates[: opts.grasp_candidates]:
-                    trajectory = apply_motion(initial, steps)
+                    trajectory = follow(initial, steps)
                     flange, unreachable = self._check_reach(trajectory)
                     tried.append((grasp, trajectory, flange, unreachable))
                     if not unreachable:
@@ -171,7 +176,11 @@ class Planner:
             "video_source": video.source,
             "video_oracle": video.oracle,
             "tracker_source": tracks.source,
+            "carries_rotation": carry_rotation,
         }
+        if not carry_rotation:
+            diagnostics["note"] = (f"the part turns more than {opts.max_step_rotation_deg:.0f} deg between two frames: "
+                                   "the grasp point is carried along its motion, the orientation held")
         if flange is not None:
             diagnostics["reachable_waypoints"] = int(sum(q is not None for q in flange))
         return Plan(task=task, part_poses=part_poses, trajectory=trajectory, grasp=grasp, fits=fits, mask=mask,

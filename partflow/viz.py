@@ -101,3 +101,54 @@ def _equal_axes(ax, points: np.ndarray) -> None:
     for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
         setter(c - half, c + half)
 
+
+
+class ExecutionRecorder:
+    """Films an execution: every ``every`` env steps, a view of the scene with the robot shown (suites whose scenes
+    offer ``step_callbacks`` and ``render_rgb(camera, show_robot=True)``; others are simply not filmed)."""
+
+    def __init__(self, scene, camera: str, every: int = 10) -> None:
+        self.scene, self.camera, self.every = scene, camera, max(1, every)
+        self.frames: list[tuple[int, np.ndarray]] = []
+        self._count = 0
+        self.enabled = hasattr(scene, "step_callbacks") and hasattr(scene, "render_rgb")
+        if self.enabled:
+            scene.step_callbacks.append(self._on_step)
+
+    def _on_step(self, scene) -> None:
+        self._count += 1
+        if self._count % self.every == 1 or self.every == 1:
+            self.frames.append((self._count, scene.render_rgb(self.camera, show_robot=True)))
+
+    def detach(self) -> None:
+        if self.enabled and self._on_step in self.scene.step_callbacks:
+            self.scene.step_callbacks.remove(self._on_step)
+
+    def save(self, path: str | Path, title: str = "", max_frames: int = 24) -> Path | None:
+        if not self.frames:
+            return None
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        if self.enabled:
+            self.frames.append((self._count, self.scene.render_rgb(self.camera, show_robot=True)))
+        pick = np.unique(np.linspace(0, len(self.frames) - 1, min(max_frames, len(self.frames))).round().astype(int))
+        cols = min(6, len(pick))
+        rows = int(np.ceil(len(pick) / cols))
+        fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.1 * rows + 0.4), dpi=80, squeeze=False)
+        for ax in axes.flat:
+            ax.axis("off")
+        for ax, i in zip(axes.flat, pick):
+            step, image = self.frames[i]
+            ax.imshow(image)
+            ax.set_title(f"step {step}", fontsize=8)
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        path = Path(path)
+        tmp = path.with_name(f".{path.stem}.tmp.png")
+        fig.savefig(tmp)
+        plt.close(fig)
+        tmp.replace(path)
+        return path

@@ -41,3 +41,11 @@ def densify(poses: np.ndarray, max_step_m: float, max_step_deg: float) -> np.nda
         k = max(1, int(np.ceil(max(dist / max_step_m, ang / max_step_deg))))
         out.extend(screw_interpolate(a, b, (j + 1) / k) for j in range(k))
     return np.stack(out)
+
+
+def carry_point(initial_pose: np.ndarray, step_transforms: list[np.ndarray]) -> np.ndarray:
+    """Poses whose origin is the initial origin carried by the part's motion and whose orientation stays fixed:
+    for a part that turns inside the grasp (a ball), where applying its rotation to the gripper would be wrong."""
+    out = apply_motion(initial_pose, step_transforms)
+    out[:, :3, :3] = np.asarray(initial_pose)[:3, :3]
+    return out

@@ -138,6 +138,8 @@ class MetaWorldScene(Scene):
         """Meta-World's ``info`` dict of the last :meth:`step_mocap` (empty after a reset)."""
         self.last_oracle_info: dict[str, Any] = {}
         """Diagnostics and timings of the last :meth:`oracle_future` call."""
+        self.step_callbacks: list[Any] = []
+        """Functions called with the scene after every :meth:`step_mocap` (e.g. to film an execution)."""
 
         env = ALL_V3_ENVIRONMENTS[spec.env_name]()
         # As MT1 sets up its envs (goal visible to the scripted experts), but seeded by us instead of a task list.
@@ -408,6 +410,8 @@ class MetaWorldScene(Scene):
         finally:
             del env.set_xyz_action
         self.last_info = dict(info)
+        for callback in self.step_callbacks:
+            callback(self)
         return bool(info["success"])
 
     # ------------------------------------------------------------------------------------------------------------------
