@@ -91,9 +91,10 @@ class GraspDetector(Backend):
 
     @abstractmethod
     def detect(self, part_points: np.ndarray, scene_points: np.ndarray, gripper: GripperModel,
-               part_motion: np.ndarray | None = None) -> list[Grasp]:
+               part_motion: np.ndarray | None = None, viewpoint: np.ndarray | None = None) -> list[Grasp]:
         """Grasps best first. ``part_points``/``scene_points`` are world-frame (M, 3); ``part_motion`` the predicted
-        part displacements from frame 0 (N+1, 4, 4), which tells a pushed part from a held one."""
+        part displacements from frame 0 (N+1, 4, 4), which tells a pushed part from a held one; ``viewpoint`` the
+        camera position the (single-view) clouds were seen from."""
 
 
 @dataclass

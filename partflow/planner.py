@@ -272,7 +272,8 @@ class Planner:
             raise PlanningError("the part mask covers no pixel with valid depth")
         scene_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera,
                                        stride=self.options.scene_cloud_stride)
-        grasps = self.grasp_detector.detect(part_points, scene_points, self.embodiment.gripper_model(), part_poses)
+        grasps = self.grasp_detector.detect(part_points, scene_points, self.embodiment.gripper_model(), part_poses,
+                                            viewpoint=observation.world_from_camera[:3, 3])
         if not grasps:
             raise PlanningError("the grasp detector returned no grasp")
         return grasps

@@ -169,9 +169,24 @@ class _Run:
 
     # the whole sequence ---------------------------------------------------------------------------------------------
     def go(self) -> ExecutionResult:
-        reason = self._sequence()
-        return ExecutionResult(self.steps, self.success, reason or "plan finished",
+        reason = self._sequence() or "plan finished"
+        if reason not in ("success", "step budget"):
+            # leave the scene at rest for the next observation: a part still held by the (unseen) hand would fall
+            # or spring back in the next predicted future
+            self._release()
+        return ExecutionResult(self.steps, self.success, "success" if self.success else reason,
                                {"grasp_kind": self.plan.grasp.kind})
+
+    def _release(self) -> None:
+        self.gripper = -1.0
+        if self._hold(6) is not None:
+            return
+        current = self._current_command()
+        back = current.copy()
+        back[:3, 3] -= 0.5 * self.p.pregrasp_distance_m * (current[:3, :3] @ FLANGE_FROM_GRIPPER[:3, 2])
+        back[2, 3] = min(back[2, 3] + 0.03, float(self.scene.mocap_bounds[1][2]))
+        if self._move(back, self.p.move_step_m) is None:
+            self._hold(self.p.settle_steps)
 
     def _sequence(self) -> str | None:
         offset_inv = np.linalg.inv(FLANGE_FROM_GRIPPER)
@@ -186,16 +201,6 @@ class _Run:
             return f"unreachable: pre-grasp: {exc}"
 
         contact = grasp.kind == "contact"
-        # release whatever is held, and back off along the hand's own approach axis
-        current = self._current_command()
-        if self.scene.steps_taken > 0:
-            self.gripper = -1.0
-            if reason := self._hold(6):
-                return reason
-            back = current.copy()
-            back[:3, 3] -= self.p.pregrasp_distance_m * 0.5 * (current[:3, :3] @ FLANGE_FROM_GRIPPER[:3, 2])
-            if reason := self._move(back, self.p.move_step_m):
-                return reason
         self.gripper = 1.0 if contact else -1.0
         # rise, cross over above the pre-grasp, descend to it, then approach slowly
         low, high = self.scene.mocap_bounds
@@ -218,12 +223,31 @@ class _Run:
         for pose in hand_traj[1:]:
             if reason := self._move(pose, self.p.move_step_m, check_stall=True):
                 return reason
-        if contact and len(hand_traj) > 1:
-            push = hand_traj[-1][:3, 3] - hand_traj[0][:3, 3]
-            if np.linalg.norm(push) > 1e-6:
-                lead = hand_traj[-1].copy()
-                lead[:3, 3] += self.p.push_lead_m * push / np.linalg.norm(push)
-                if reason := self._move(lead, self.p.approach_step_m, check_stall=False):
-                    return reason
+        if len(hand_traj) > 1:
+            if reason := self._lead(hand_traj, contact):
+                return reason
         return self._hold(self.p.settle_steps)
+
+    def _lead(self, hand_traj: np.ndarray, contact: bool) -> str | None:
+        """Carry on a little past the predicted end: the hand lags its command, and the part lags the hand, so the
+        part would otherwise stop short of where the video shows it. A push leads along the stroke; a held part
+        repeats the last predicted motion step ``lead_frames`` times (where the arm can reach)."""
+        if contact:
+            push = hand_traj[-1][:3, 3] - hand_traj[0][:3, 3]
+            if np.linalg.norm(push) < 1e-6:
+                return None
+            lead = hand_traj[-1].copy()
+            lead[:3, 3] += self.p.push_lead_m * push / np.linalg.norm(push)
+            return self._move(lead, self.p.approach_step_m)
+        step = hand_traj[-1] @ np.linalg.inv(hand_traj[-2])
+        pose = hand_traj[-1]
+        for _ in range(self.p.lead_frames):
+            pose = step @ pose
+            try:
+                self.e.solve_ik(pose)
+            except UnreachableError:
+                return None
+            if reason := self._move(pose, self.p.move_step_m, check_stall=True):
+                return reason
+        return None
 

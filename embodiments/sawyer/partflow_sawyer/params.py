@@ -24,10 +24,12 @@ class SawyerParams:
     move_step_deg: float = 4.0
     close_steps: int = 12
     """Env steps spent closing the fingers on a grasp."""
-    settle_steps: int = 8
+    settle_steps: int = 12
     push_lead_m: float = 0.03
     """For a contact plan, how far past the last waypoint the command leads along the push (the fingertips lag
     the command against a spring-loaded part such as a button)."""
+    lead_frames: int = 2
+    """For a held part, how many times the last predicted motion step is repeated past the end of the plan."""
     stall_distance_m: float = 0.04
     stall_steps: int = 25
     """Following stops as 'stalled' when the hand lags the command by stall_distance_m for stall_steps steps."""
@@ -40,5 +42,5 @@ class SawyerParams:
         for key in ("ik_max_iterations", "close_steps", "stall_steps"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
-        if self.ik_restarts < 0 or self.settle_steps < 0 or self.pregrasp_distance_m < 0 or self.clearance_m < 0:
-            raise ValueError("ik_restarts, settle_steps, pregrasp_distance_m and clearance_m must be >= 0")
+        if self.ik_restarts < 0 or self.settle_steps < 0 or self.lead_frames < 0 or self.pregrasp_distance_m < 0 or self.clearance_m < 0:
+            raise ValueError("ik_restarts, settle_steps, lead_frames, pregrasp_distance_m and clearance_m must be >= 0")
