@@ -33,6 +33,9 @@ class PlannerOptions:
     drop_depth_edges: bool = True
     edge_threshold_m: float = 0.02
     inlier_threshold_m: float = 0.01
+    rotation_evidence_m: float = 0.001
+    """A fitted rotation must lower the inlier RMSE by this much over a pure translation to be kept (see
+    :class:`~partflow.geometry.rigid.RigidFitOptions`); 0 keeps every fitted rotation."""
     fit_reference: Literal["previous", "first"] = "previous"
     """'previous': fit T_n on frame n-1 -> n (the paper); 'first': fit frame 0 -> n and derive T_n (less drift)."""
     min_points: int = 12
@@ -43,8 +46,9 @@ class PlannerOptions:
     max_step_rotation_deg: float = 30.0
     """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
     fingers of the expert's video): the trajectory then carries the grasp point along the part, orientation fixed."""
-    grasp_candidates: int = 20
-    """With an embodiment, the best of this many ranked grasps whose whole trajectory is reachable is used."""
+    grasp_candidates: int = 80
+    """With an embodiment, the first of this many ranked grasp poses (variants included, see :func:`pose_variants`)
+    whose whole trajectory is reachable is used."""
     scene_cloud_stride: int = 2
     """Pixel stride of the scene cloud handed to the grasp detector for collision checks."""
     border_margin_px: float = 3.0
@@ -82,6 +86,32 @@ def sample_queries(region: np.ndarray, depth: np.ndarray, count: int, margin_px:
         pick = np.sort(np.random.default_rng(seed).choice(len(xs), count, replace=False))
         xs, ys = xs[pick], ys[pick]
     return np.stack([xs, ys], axis=1).astype(np.float32)
+
+
+def pose_variants(grasp: Grasp) -> list[np.ndarray]:
+    """Poses that realise the same grasp, best first, for an embodiment that cannot reach the detector's own pose.
+
+    A two-finger grasp is unchanged by a half turn about its approach axis, and still holds the part when it stops
+    up to 1.5 cm shallower; a fingertip contact is unchanged by any turn about its approach axis and may land up to
+    1.5 cm from the face centre the detector chose.
+    """
+    def about_z(angle: float) -> np.ndarray:
+        c, s_ = np.cos(angle), np.sin(angle)
+        return np.array([[c, -s_, 0, 0], [s_, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+    def shifted(x: float, y: float, z: float) -> np.ndarray:
+        t = np.eye(4)
+        t[:3, 3] = [x, y, z]
+        return t
+
+    if grasp.kind == "grasp":
+        offsets = [shifted(0, 0, -d) for d in (0.0, 0.005, 0.01, 0.015)]
+        turns = [about_z(a) for a in (0.0, np.pi)]
+    else:
+        offsets = [shifted(0, 0, 0)] + [shifted(r * np.cos(a), r * np.sin(a), 0) for r in (0.008, 0.015)
+                                         for a in np.arange(4) * np.pi / 2]
+        turns = [about_z(a) for a in np.arange(4) * np.pi / 2]
+    return [grasp.pose @ offset @ turn for offset in offsets for turn in turns]
 
 
 @contextmanager
@@ -143,7 +173,8 @@ class Planner:
         carry_rotation = all(rotation_angle_deg(t) <= opts.max_step_rotation_deg for t in steps)
         with _timed(timings, "grasp"):
             grasps = self._grasp_candidates(observation, mask, part_poses)
-            candidates = [(g, g.pose) for g in grasps] if grasps else [self._part_frame(observation, mask)]
+            candidates = ([(g, pose) for g in grasps for pose in pose_variants(g)] if grasps
+                          else [self._part_frame(observation, mask)])
         flange = None
         grasp, initial = candidates[0]
         follow = apply_motion if carry_rotation else carry_point
@@ -154,12 +185,15 @@ class Planner:
                 tried = []
                 for grasp, initial in candidates[: opts.grasp_candidates]:
                     trajectory = follow(initial, steps)
-                    flange, unreachable = self._check_reach(trajectory)
-                    tried.append((grasp, trajectory, flange, unreachable))
+                    flange, unreachable, standoff = self._check_reach(trajectory)
+                    tried.append((grasp, initial, trajectory, flange, unreachable, standoff))
                     if not unreachable:
                         break
                 # none fully reachable: keep the one that gets furthest, for the record
-                grasp, trajectory, flange, unreachable = max(tried, key=lambda t: sum(q is not None for q in t[2]))
+                grasp, initial, trajectory, flange, unreachable, standoff = max(
+                    tried, key=lambda t: sum(q is not None for q in t[3]))
+            if grasp is not None and not np.allclose(grasp.pose, initial):  # a symmetric variant was chosen
+                grasp = Grasp(initial, grasp.width, grasp.score, grasp.kind, grasp.source)
             if unreachable:
                 warnings.append(f"the trajectory of each of the {len(tried)} best grasps leaves the embodiment's reach "
                                 f"(best: waypoint {unreachable[0][0]} of {len(trajectory)}: {unreachable[0][1]})")
@@ -183,6 +217,7 @@ class Planner:
                                    "the grasp point is carried along its motion, the orientation held")
         if flange is not None:
             diagnostics["reachable_waypoints"] = int(sum(q is not None for q in flange))
+            diagnostics["approach_distance_m"] = standoff
         return Plan(task=task, part_poses=part_poses, trajectory=trajectory, grasp=grasp, fits=fits, mask=mask,
                     video=video, tracks=tracks, scene_flow=flow, timings=timings, diagnostics=diagnostics,
                     reliable=not warnings, warnings=warnings)
@@ -191,7 +226,8 @@ class Planner:
     def _fit_motion(self, points: np.ndarray, valid: np.ndarray, tracks: Tracks, video: RGBDVideo,
                     warnings: list[str]) -> tuple[list[RigidFit], list[np.ndarray]]:
         opts = self.options
-        rigid = RigidFitOptions(inlier_threshold_m=opts.inlier_threshold_m, seed=opts.seed)
+        rigid = RigidFitOptions(inlier_threshold_m=opts.inlier_threshold_m, seed=opts.seed,
+                                rotation_evidence_m=opts.rotation_evidence_m)
         fits: list[RigidFit] = []
         steps: list[np.ndarray] = []
         previous_disp = np.eye(4)
@@ -216,20 +252,28 @@ class Planner:
                 warnings.append(f"frame {n}: fit residual {1000 * fit.rmse:.1f} mm > {1000 * opts.max_rmse_m:.1f} mm")
         return fits, steps
 
-    def _check_reach(self, trajectory: np.ndarray) -> tuple[list[np.ndarray | None], list[tuple[int, str]]]:
-        """IK for every waypoint's flange pose; returns the joint solutions (None where unreachable) and the failures."""
+    def _check_reach(self, trajectory: np.ndarray) -> tuple[list[np.ndarray | None], list[tuple[int, str]], float]:
+        """IK for the pre-grasp and every waypoint's flange pose; returns the joint solutions (None where unreachable),
+        the failures and the approach stand-off that can be reached."""
         offset_inv = np.linalg.inv(self.embodiment.flange_from_gripper())
         joints: list[np.ndarray | None] = []
         failures: list[tuple[int, str]] = []
         previous = None
-        standoff = self.embodiment.approach_distance()
-        if standoff > 0:  # the pre-grasp pose comes first: an approach the arm cannot start is no better
-            pre = trajectory[0].copy()
-            pre[:3, 3] -= standoff * pre[:3, 2]
-            try:
-                previous = self.embodiment.solve_ik(pre @ offset_inv)
-            except UnreachableError as exc:
-                return [None] * len(trajectory), [(0, f"pre-grasp {standoff:.2f} m back: {exc}")]
+        preferred = self.embodiment.approach_distance()
+        chosen = 0.0
+        if preferred > 0:  # the pre-grasp pose comes first: an approach the arm cannot start is no better
+            error = ""
+            for standoff in (preferred, preferred / 2, preferred / 4):  # near the edge of reach, a shorter stand-off
+                pre = trajectory[0].copy()
+                pre[:3, 3] -= standoff * pre[:3, 2]
+                try:
+                    previous = self.embodiment.solve_ik(pre @ offset_inv)
+                    chosen = standoff
+                    break
+                except UnreachableError as exc:
+                    error = f"pre-grasp {standoff:.2f} m back: {exc}"
+            else:
+                return [None] * len(trajectory), [(0, error)], 0.0
         for n, pose in enumerate(trajectory):
             try:
                 previous = self.embodiment.solve_ik(pose @ offset_inv, previous)
@@ -240,7 +284,7 @@ class Planner:
                 joints.extend([None] * (len(trajectory) - n))
                 failures.append((n, str(exc)))
                 break
-        return joints, failures
+        return joints, failures, chosen
 
     def _raise_lost(self, n: int, count: int, tracks: Tracks, video: RGBDVideo) -> None:
         h, w = video.depth.shape[1:]

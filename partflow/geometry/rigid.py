@@ -24,6 +24,10 @@ class RigidFitOptions:
     confidence: float = 0.999
     irls_iterations: int = 10
     seed: int = 0
+    rotation_evidence_m: float = 0.0
+    """When > 0, a rotation is kept only if it explains the data: the translation-only fit's inlier RMSE must exceed
+    the rigid fit's by at least this much, else the motion is taken as a pure translation. Small or flat parts (a
+    button top) otherwise turn lifting noise into rotations that the composition P_n = T_n P_{n-1} accumulates."""
 
     def __post_init__(self) -> None:
         if self.inlier_threshold_m <= 0:
@@ -124,6 +128,14 @@ def fit_rigid(src: np.ndarray, dst: np.ndarray, options: RigidFitOptions | None 
             break
     inliers = r < thr
     rmse = float(np.sqrt(np.mean(r[inliers] ** 2))) if inliers.any() else float("inf")
+    if opts.rotation_evidence_m > 0 and inliers.sum() >= 3:
+        shift = np.median(dst[inliers] - src[inliers], axis=0)
+        translation = make_transform(np.eye(3), shift)
+        r_t = residuals(translation, src, dst)
+        in_t = r_t < thr
+        rmse_t = float(np.sqrt(np.mean(r_t[in_t] ** 2))) if in_t.any() else float("inf")
+        if rmse_t - rmse < opts.rotation_evidence_m and in_t.sum() >= 0.9 * inliers.sum():
+            return RigidFit(transform=translation, num_points=m, num_inliers=int(in_t.sum()), rmse=rmse_t)
     return RigidFit(transform=t, num_points=m, num_inliers=int(inliers.sum()), rmse=rmse)
 
 

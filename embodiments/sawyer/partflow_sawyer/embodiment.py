@@ -194,7 +194,7 @@ class _Run:
         grasp = self.plan.grasp
         approach = self.plan.trajectory[0][:3, 2]
         pre = hand_traj[0].copy()
-        pre[:3, 3] -= self.p.pregrasp_distance_m * approach
+        pre[:3, 3] -= self.plan.diagnostics.get("approach_distance_m", self.p.pregrasp_distance_m) * approach
         try:
             self.e.solve_ik(pre)
         except UnreachableError as exc:
@@ -223,9 +223,8 @@ class _Run:
         for pose in hand_traj[1:]:
             if reason := self._move(pose, self.p.move_step_m, check_stall=True):
                 return reason
-        if len(hand_traj) > 1:
-            if reason := self._lead(hand_traj, contact):
-                return reason
+        if len(hand_traj) > 1 and (reason := self._lead(hand_traj, contact)):
+            return reason
         return self._hold(self.p.settle_steps)
 
     def _lead(self, hand_traj: np.ndarray, contact: bool) -> str | None:

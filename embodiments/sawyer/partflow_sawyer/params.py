@@ -42,5 +42,6 @@ class SawyerParams:
         for key in ("ik_max_iterations", "close_steps", "stall_steps"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
-        if self.ik_restarts < 0 or self.settle_steps < 0 or self.lead_frames < 0 or self.pregrasp_distance_m < 0 or self.clearance_m < 0:
+        if min(self.ik_restarts, self.settle_steps, self.lead_frames) < 0 or min(self.pregrasp_distance_m,
+                                                                                  self.clearance_m) < 0:
             raise ValueError("ik_restarts, settle_steps, lead_frames, pregrasp_distance_m and clearance_m must be >= 0")

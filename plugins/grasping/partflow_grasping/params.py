@@ -102,7 +102,7 @@ class AntipodalParams:
     # -- pushing -------------------------------------------------------------------------------------------------------
     push_min_travel: float = 0.002
     """Below this the part does not move (no push)."""
-    push_max_travel: float = 0.06
+    push_max_travel: float = 0.10
     """A push is a short stroke: the part's reference point travels at most this far."""
     push_max_rotation_deg: float = 5.0
     """A push barely rotates the part."""
