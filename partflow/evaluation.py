@@ -8,6 +8,7 @@ task-camera success rates, as in the paper.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import statistics
 from collections.abc import Iterable, Sequence
@@ -139,7 +140,9 @@ def evaluate(config: ResolvedConfig, raw_config: dict[str, Any], tasks: Sequence
                 save()
                 _tick(bar, episodes)
         else:
-            with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+            # spawn, not fork: a forked child inherits the parent's OpenGL/EGL context and hangs when it renders
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=context,
                                      initargs=(raw_config, config.overrides)) as pool:
                 futures = [pool.submit(_run_one, key, max_replans) for key in todo]
                 for future in as_completed(futures):

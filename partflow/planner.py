@@ -38,6 +38,9 @@ class PlannerOptions:
     :class:`~partflow.geometry.rigid.RigidFitOptions`); 0 keeps every fitted rotation."""
     fit_reference: Literal["previous", "first"] = "previous"
     """'previous': fit T_n on frame n-1 -> n (the paper); 'first': fit frame 0 -> n and derive T_n (less drift)."""
+    min_plan_frames: int = 4
+    """When the part can no longer be followed (too few tracks survive), the plan is cut at the last frame it could
+    be followed to, provided that is at least this many frames; otherwise planning fails with a named error."""
     min_points: int = 12
     """A frame-pair fit on fewer surviving points makes the plan unreliable."""
     min_inlier_fraction: float = 0.5
@@ -211,6 +214,7 @@ class Planner:
             "video_oracle": video.oracle,
             "tracker_source": tracks.source,
             "carries_rotation": carry_rotation,
+            "frames_planned": len(steps),
         }
         if not carry_rotation:
             diagnostics["note"] = (f"the part turns more than {opts.max_step_rotation_deg:.0f} deg between two frames: "
@@ -236,7 +240,11 @@ class Planner:
             both = valid[ref] & valid[n]
             count = int(both.sum())
             if count < 3:
-                self._raise_lost(n, count, tracks, video)
+                if n - 1 < opts.min_plan_frames:
+                    self._raise_lost(n, count, tracks, video)
+                warnings.append(f"frame {n}: the part can no longer be followed ({count} points survive); the plan "
+                                f"stops at frame {n - 1} of {len(points) - 1}")
+                break
             fit = fit_rigid(points[ref][both], points[n][both], rigid)
             if opts.fit_reference == "first":
                 step = fit.transform @ np.linalg.inv(previous_disp)

@@ -87,3 +87,16 @@ def test_screw_interpolation_follows_a_hinge_arc():
     dense = densify(np.stack([handle, end]), max_step_m=0.05, max_step_deg=5)
     assert len(dense) >= 19
     np.testing.assert_allclose(dense[-1], end, atol=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), s=st.floats(0.0, 1.0))
+def test_closed_form_screw_interpolation_matches_matrix_exp_log(seed, s):
+    from scipy.linalg import expm, logm
+
+    a, b = _random_motion(seed), _random_motion(seed + 1)
+    delta = b @ np.linalg.inv(a)
+    if np.rad2deg(Rotation.from_matrix(delta[:3, :3]).magnitude()) > 170:  # logm's principal branch is ill-posed there
+        return
+    reference = np.real(expm(s * np.real(logm(delta)))) @ a
+    np.testing.assert_allclose(screw_interpolate(a, b, s), reference, atol=1e-6)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm, logm
+from scipy.spatial.transform import Rotation
 
 from partflow.geometry.rigid import rotation_angle_deg
 
@@ -24,12 +24,43 @@ def apply_motion(initial_pose: np.ndarray, step_transforms: list[np.ndarray]) ->
     return np.stack(out)
 
 
+def _hat(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def se3_log(transform: np.ndarray) -> np.ndarray:
+    """Twist (v, w) with exp(twist) = transform; rotation vector from scipy, translation through the SE(3) V matrix.
+    (Closed form: scipy.linalg.logm on 4x4 matrices is ~100x slower and goes complex near 180 deg.)"""
+    w = Rotation.from_matrix(transform[:3, :3]).as_rotvec()
+    theta = float(np.linalg.norm(w))
+    wx = _hat(w)
+    if theta < 1e-9:
+        v_inv = np.eye(3) - 0.5 * wx
+    else:
+        v_inv = np.eye(3) - 0.5 * wx + (1 - theta * np.sin(theta) / (2 * (1 - np.cos(theta)))) / theta**2 * (wx @ wx)
+    return np.concatenate([v_inv @ transform[:3, 3], w])
+
+
+def se3_exp(twist: np.ndarray) -> np.ndarray:
+    """The rigid transform exp(twist) of a twist (v, w)."""
+    v, w = np.asarray(twist[:3], dtype=np.float64), np.asarray(twist[3:], dtype=np.float64)
+    theta = float(np.linalg.norm(w))
+    wx = _hat(w)
+    if theta < 1e-9:
+        vmat = np.eye(3) + 0.5 * wx
+    else:
+        vmat = np.eye(3) + (1 - np.cos(theta)) / theta**2 * wx + (theta - np.sin(theta)) / theta**3 * (wx @ wx)
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(w).as_matrix()
+    out[:3, 3] = vmat @ v
+    return out
+
+
 def screw_interpolate(pose_a: np.ndarray, pose_b: np.ndarray, s: float) -> np.ndarray:
     """The pose a fraction ``s`` of the way from ``pose_a`` to ``pose_b`` along the world-frame screw motion
     ``exp(s log(B A^-1)) A``. It follows a hinge's arc where straight-line interpolation would cut across it."""
     delta = pose_b @ np.linalg.inv(pose_a)
-    log = np.real(logm(delta))
-    return np.real(expm(s * log)) @ pose_a
+    return se3_exp(s * se3_log(delta)) @ pose_a
 
 
 def densify(poses: np.ndarray, max_step_m: float, max_step_deg: float) -> np.ndarray:
