@@ -122,6 +122,7 @@ class _Shape:
     radius: float  # half its diagonal
     axes: np.ndarray  # (3, 3) principal axes as columns, largest spread first
     elongation: float  # 1 - sqrt(lambda_2 / lambda_1), 0 for round or square parts, -> 1 for bars
+    max_extent: float = 0.0  # the largest robust extent along a principal axis
 
 
 def _shape(points: np.ndarray) -> _Shape:
@@ -132,7 +133,7 @@ def _shape(points: np.ndarray) -> _Shape:
     centre = mean + evecs @ (0.5 * (lo + hi))
     radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
     elongation = float(1 - np.sqrt(max(evals[1], 0) / evals[2])) if evals[2] > 0 else 0.0
-    return _Shape(centre, radius, evecs[:, ::-1], elongation)
+    return _Shape(centre, radius, evecs[:, ::-1], elongation, float(np.max(hi - lo)))
 
 
 def farthest_point_sampling(points: np.ndarray, k: int) -> np.ndarray:
@@ -207,6 +208,9 @@ class AntipodalGraspDetector(GraspDetector):
         else:
             grasps, stats = self._grasps(part, surface, geometry, collider)
             diag.update(stats)
+            if not grasps:  # sparse single views of small parts defeat pair sampling: grasp through the centre
+                grasps = self._centre_grasps(part, geometry, collider)
+                diag["centre_grasps"] = len(grasps)
             if grasps:
                 diag["mode"] = "grasp"
             else:
@@ -523,6 +527,11 @@ class AntipodalGraspDetector(GraspDetector):
                 circle_plus = np.tan(np.minimum(ang_plus, np.pi / 2) / 2) ** 2
                 hidden_minus = np.where(far_minus & ~(edge_minus & walled), extent * circle_minus, 0.0)
                 hidden_plus = np.where(far_plus & ~(edge_plus & walled), extent * circle_plus, 0.0)
+                # the whole part is no larger than ~its largest observed extent: a sphere seen from one side shows its
+                # full diameter, so a sparse view must not extrapolate a hidden half on top of it
+                room = np.maximum(1.25 * shape.max_extent - extent, 0.0)
+                scale = np.minimum(1.0, room / np.maximum(hidden_minus + hidden_plus, 1e-9))
+                hidden_minus, hidden_plus = hidden_minus * scale, hidden_plus * scale
                 head_on = edge_plus & edge_minus & walled  # a face seen head-on: both contacts edge-on
                 one = (np.where(far_minus, 0.5 + 0.5 * q_plus, 0.0) + np.where(far_plus, 0.5 + 0.5 * q_minus, 0.0)
                        + np.where(head_on, 0.5, 0.0))
@@ -604,6 +613,34 @@ class AntipodalGraspDetector(GraspDetector):
                 f"the push contact at {np.round(pose[:3, 3], 3).tolist()} (approach {np.round(u, 3).tolist()}) "
                 f"collides with the scene: the closed fingers or the palm do not fit in front of the pushed face")
         return Grasp(pose=pose, width=0.0, score=float(n_face / len(surface.points)), kind="contact", source=SOURCE)
+
+    def _centre_grasps(self, part: np.ndarray, geometry: GripperGeometry, collider: VoxelCollider) -> list[Grasp]:
+        """Grasps of a compact part along the preferred approach through its robust centre, the fingers closing
+        across it at 8 headings; for parts seen by too few points for antipodal pairs (a ball, a block from afar).
+        Collision-checked like every candidate; narrower openings first."""
+        p: AntipodalParams = self.params
+        a = _unit(np.asarray(p.approach_direction, dtype=np.float64))
+        lo, hi = np.percentile(part, 2, axis=0), np.percentile(part, 98, axis=0)
+        centre = 0.5 * (lo + hi)
+        along = part @ a
+        reach = 0.3 * float(np.percentile(along, 98) - np.percentile(along, 2))
+        helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 = _unit(np.cross(a, helper))
+        e2 = np.cross(a, e1)
+        out: list[tuple[float, Grasp]] = []
+        for angle in np.arange(8) * np.pi / 8:
+            x = np.cos(angle) * e1 + np.sin(angle) * e2
+            s_ = (part - centre) @ x
+            width = float(np.percentile(s_, 98) - np.percentile(s_, 2)) + 2 * p.collision_margin
+            if width > geometry.max_width:
+                continue
+            pose = np.eye(4)
+            pose[:3, :3] = np.column_stack([x, np.cross(a, x), a])
+            pose[:3, 3] = centre + reach * a
+            if collider.gripper_collides(pose, width, geometry):
+                continue
+            out.append((width, Grasp(pose=pose, width=width, score=0.1, kind="grasp", source=f"{SOURCE}/centre")))
+        return [g for _, g in sorted(out, key=lambda t: t[0])]
 
     def _fallback_direction(self, surface: Surface, summary: MotionSummary | None) -> np.ndarray:
         """Push direction of a part too flat or wide to grasp: its motion if it moves, else into its main face."""
