@@ -58,7 +58,9 @@ def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: 
     attempts: list[dict[str, Any]] = []
     for attempt in range(max_replans + 1):
         # a fresh seed per attempt: a replan from the same state draws other query points and RANSAC samples
-        options = PlannerOptions(**{**asdict(config.planner), "seed": config.planner.seed + attempt})
+        failed_grasps = sum(a.get("outcome") in ("stalled", "unreachable") for a in attempts)
+        options = PlannerOptions(**{**asdict(config.planner), "seed": config.planner.seed + attempt,
+                                    "grasp_rank_offset": config.planner.grasp_rank_offset + failed_grasps})
         planner = backends.planner(config)
         planner.options = options
         timings: dict[str, float] = {}

@@ -46,6 +46,11 @@ class PlannerOptions:
     min_inlier_fraction: float = 0.5
     max_rmse_m: float = 0.01
     """A fit whose inlier RMSE exceeds this makes the plan unreliable."""
+    grasp_rank_offset: int = 0
+    """Skip this many of the detector's best grasps (the closed loop raises it after a grasp failed in execution,
+    so a replan tries the next grasp instead of repeating the failed one)."""
+    reach_budget_s: float = 2.0
+    """Time allowed for checking candidate grasps against the embodiment's reach before giving up."""
     max_step_rotation_deg: float = 30.0
     """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
     fingers of the expert's video): the trajectory then carries the grasp point along the part, orientation fixed."""
@@ -176,6 +181,9 @@ class Planner:
         carry_rotation = all(rotation_angle_deg(t) <= opts.max_step_rotation_deg for t in steps)
         with _timed(timings, "grasp"):
             grasps = self._grasp_candidates(observation, mask, part_poses)
+            if grasps and opts.grasp_rank_offset:
+                k = opts.grasp_rank_offset % len(grasps)
+                grasps = grasps[k:] + grasps[:k]
             candidates = ([(g, pose) for g in grasps for pose in pose_variants(g)] if grasps
                           else [self._part_frame(observation, mask)])
         flange = None
@@ -186,7 +194,10 @@ class Planner:
             # the best-ranked grasp whose whole trajectory the embodiment can reach
             with _timed(timings, "ik"):
                 tried = []
+                deadline = time.perf_counter() + opts.reach_budget_s
                 for grasp, initial in candidates[: opts.grasp_candidates]:
+                    if tried and time.perf_counter() > deadline:
+                        break
                     trajectory = follow(initial, steps)
                     flange, unreachable, standoff = self._check_reach(trajectory)
                     tried.append((grasp, initial, trajectory, flange, unreachable, standoff))

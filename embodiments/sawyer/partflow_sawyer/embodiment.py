@@ -212,8 +212,11 @@ class _Run:
         for waypoint in (up, over, pre):
             if reason := self._move(waypoint, self.p.move_step_m):
                 return reason
-        if reason := self._move(hand_traj[0], self.p.approach_step_m):
+        self.lag_steps = 0
+        if reason := self._move(hand_traj[0], self.p.approach_step_m, check_stall=True):
             return reason
+        if np.linalg.norm(self.scene.hand_pose()[:3, 3] - hand_traj[0][:3, 3]) > self.p.stall_distance_m:
+            return "stalled"  # the hand never got to the grasp: something the camera did not see is in the way
         if not contact:
             self.gripper = 1.0
             if reason := self._hold(self.p.close_steps, hand_traj[0]):
