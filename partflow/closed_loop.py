@@ -69,7 +69,10 @@ def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: 
             plan: Plan = planner.plan(scene.observe(camera), scene.task)
             timings.update(plan.timings)
             if on_plan is not None:
-                on_plan(attempt, plan)
+                try:
+                    on_plan(attempt, plan)
+                except Exception as exc:  # noqa: BLE001 - a picture that fails must not fail the episode
+                    record["on_plan_error"] = f"{type(exc).__name__}: {exc}"
             record.update(reliable=plan.reliable, warnings=plan.warnings[:5], grasp_kind=plan.grasp and plan.grasp.kind)
             t0 = time.perf_counter()
             result = backends.embodiment.execute(scene, plan, cap - steps)

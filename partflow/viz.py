@@ -24,8 +24,9 @@ def save_plan_figure(plan: Plan, path: str | Path, title: str = "") -> Path:
 
     video, tracks = plan.video, plan.tracks
     frames = _pick_frames(video.num_frames)
-    fig = plt.figure(figsize=(3.2 * len(frames), 7.4), dpi=90)
-    grid = fig.add_gridspec(2, len(frames), height_ratios=[1, 1.15])
+    cols = len(frames) + 1
+    fig = plt.figure(figsize=(3.2 * cols, 7.4), dpi=90)
+    grid = fig.add_gridspec(2, cols, height_ratios=[1, 1.15])
     colours = plt.cm.viridis(np.linspace(0, 1, video.num_frames))
 
     for col, i in enumerate(frames):
@@ -41,7 +42,10 @@ def save_plan_figure(plan: Plan, path: str | Path, title: str = "") -> Path:
         ax.set_title(f"{label}: {int(vis.sum())}/{tracks.num_points} tracked", fontsize=8)
         ax.axis("off")
 
-    ax3 = fig.add_subplot(grid[1, : max(1, len(frames) - 1)], projection="3d")
+    ax = fig.add_subplot(grid[0, -1])
+    _draw_zoom(ax, plan)
+
+    ax3 = fig.add_subplot(grid[1, : max(1, cols - 2)], projection="3d")
     flow = plan.scene_flow
     for i in range(flow.num_frames):
         pts = flow.points[i][flow.valid[i]]
@@ -80,6 +84,31 @@ def save_plan_figure(plan: Plan, path: str | Path, title: str = "") -> Path:
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+def _draw_zoom(ax, plan: Plan) -> None:
+    """Frame 0 cropped around the part: its mask, the grasp (or contact) axes and the first waypoints."""
+    video = plan.video
+    ys, xs = np.nonzero(plan.mask.tracked)
+    h, w = video.depth.shape[1:]
+    half = max(20, int(0.75 * max(np.ptp(xs), np.ptp(ys))))
+    cx, cy = int(xs.mean()), int(ys.mean())
+    x0, x1 = max(0, cx - half), min(w, cx + half)
+    y0, y1 = max(0, cy - half), min(h, cy + half)
+    ax.imshow(video.rgb[0], extent=(-0.5, w - 0.5, h - 0.5, -0.5))
+    ax.contour(plan.mask.mask, levels=[0.5], colors="red", linewidths=1.0)
+    if plan.grasp is not None:
+        _draw_frame_2d(ax, plan.trajectory[0], video, scale=0.05)
+        kind = f"{plan.grasp.kind}, width {100 * plan.grasp.width:.1f} cm"
+    else:
+        kind = "no grasp detector: part centre"
+    path, z = project(plan.trajectory[:, :3, 3], video.intrinsics, video.world_from_camera)
+    if np.all(z > 0):
+        ax.plot(path[:, 0], path[:, 1], "-", color="orange", lw=1.2)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y1, y0)
+    ax.set_title(f"part (red), P_0 axes x/y/z=r/g/b, path\n{kind}", fontsize=8)
+    ax.axis("off")
 
 
 def _draw_frame_2d(ax, pose: np.ndarray, video, scale: float = 0.04) -> None:
