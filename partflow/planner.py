@@ -12,6 +12,7 @@ from typing import Literal
 
 import numpy as np
 from scipy.ndimage import binary_erosion
+from scipy.spatial.transform import Rotation
 
 from partflow.errors import InputError, PartLeftFrameError, PlanningError, UnreachableError
 from partflow.geometry.camera import depth_edges, depth_to_points
@@ -49,7 +50,7 @@ class PlannerOptions:
     grasp_rank_offset: int = 0
     """Skip this many of the detector's best grasps (the closed loop raises it after a grasp failed in execution,
     so a replan tries the next grasp instead of repeating the failed one)."""
-    reach_budget_s: float = 2.0
+    reach_budget_s: float = 4.0
     """Time allowed for checking candidate grasps against the embodiment's reach before giving up."""
     max_step_rotation_deg: float = 30.0
     """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
@@ -100,8 +101,8 @@ def pose_variants(grasp: Grasp) -> list[np.ndarray]:
     """Poses that realise the same grasp, best first, for an embodiment that cannot reach the detector's own pose.
 
     A two-finger grasp is unchanged by a half turn about its approach axis, and still holds the part when it stops
-    up to 1.5 cm shallower; a fingertip contact is unchanged by any turn about its approach axis and may land up to
-    1.5 cm from the face centre the detector chose.
+    up to 3 cm shallower (the fingers are 9 cm long); a fingertip contact is unchanged by a turn about its approach
+    axis, may land 1.5 cm from the face centre the detector chose, and may come in up to 20 deg off the stroke.
     """
     def about_z(angle: float) -> np.ndarray:
         c, s_ = np.cos(angle), np.sin(angle)
@@ -113,13 +114,20 @@ def pose_variants(grasp: Grasp) -> list[np.ndarray]:
         return t
 
     if grasp.kind == "grasp":
-        offsets = [shifted(0, 0, -d) for d in (0.0, 0.005, 0.01, 0.015)]
+        offsets = [shifted(0, 0, -d) for d in (0.0, 0.005, 0.01, 0.02, 0.03)]
         turns = [about_z(a) for a in (0.0, np.pi)]
-    else:
-        offsets = [shifted(0, 0, 0)] + [shifted(r * np.cos(a), r * np.sin(a), 0) for r in (0.008, 0.015)
-                                         for a in np.arange(4) * np.pi / 2]
-        turns = [about_z(a) for a in np.arange(4) * np.pi / 2]
-    return [grasp.pose @ offset @ turn for offset in offsets for turn in turns]
+        return [grasp.pose @ offset @ turn for offset in offsets for turn in turns]
+    offsets = [shifted(0, 0, 0)] + [shifted(0.015 * np.cos(a), 0.015 * np.sin(a), 0) for a in np.arange(4) * np.pi / 2]
+    turns = [about_z(a) for a in (0.0, np.pi / 2)]
+    # a push may also come in up to 20 deg off the stroke: it still presses along it
+    tilts = [_tilt(axis, np.deg2rad(20.0)) for axis in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0))]
+    return [grasp.pose @ offset @ turn for offset in offsets for turn in turns] + [grasp.pose @ t for t in tilts]
+
+
+def _tilt(axis: tuple[float, float, float], angle: float) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = Rotation.from_rotvec(np.asarray(axis, dtype=np.float64) * angle).as_matrix()
+    return t
 
 
 @contextmanager
@@ -282,7 +290,7 @@ class Planner:
         chosen = 0.0
         if preferred > 0:  # the pre-grasp pose comes first: an approach the arm cannot start is no better
             error = ""
-            for standoff in (preferred, preferred / 2, preferred / 4):  # near the edge of reach, a shorter stand-off
+            for standoff in (preferred, preferred / 2, preferred / 4, 0.0):  # near the edge of reach: shorter
                 pre = trajectory[0].copy()
                 pre[:3, 3] -= standoff * pre[:3, 2]
                 try:

@@ -96,9 +96,11 @@ class SawyerEmbodiment(Embodiment):
                 raise UnreachableError(f"Sawyer hand target {np.round(p, 3).tolist()} is outside Meta-World's mocap "
                                        f"bounds {np.round(low, 3).tolist()} .. {np.round(high, 3).tolist()}")
         p: SawyerParams = self.params
+        # a warm start (the previous waypoint's solution) converges when the pose is reachable: no random restarts
+        restarts = p.ik_restarts if initial is None else 0
         return self.kinematics.inverse(pose, initial, tol_m=p.ik_tolerance_m, tol_deg=p.ik_tolerance_deg,
-                                       max_iterations=p.ik_max_iterations, restarts=p.ik_restarts,
-                                       damping=p.ik_damping)
+                                       max_iterations=p.ik_max_iterations, restarts=restarts, damping=p.ik_damping,
+                                       accept_m=p.reach_tolerance_m, accept_deg=p.reach_tolerance_deg)
 
     def forward_kinematics(self, joints: np.ndarray) -> np.ndarray:
         return self.kinematics.forward(joints)

@@ -69,9 +69,10 @@ class SawyerKinematics:
 
     def inverse(self, target: np.ndarray, initial: np.ndarray | None = None, *, tol_m: float = 0.002,
                 tol_deg: float = 1.0, max_iterations: int = 100, restarts: int = 4, damping: float = 0.02,
-                seed: int = 0) -> np.ndarray:
+                seed: int = 0, accept_m: float = 0.0, accept_deg: float = 0.0) -> np.ndarray:
         """Arm joints whose hand pose is within tolerance of ``target``; damped least squares on the 6D pose error
-        with joint limits, restarted from random configurations. Raises UnreachableError when no start converges."""
+        with joint limits, restarted from random configurations. When no start converges, the closest solution is
+        returned if it is within ``accept_m``/``accept_deg``; otherwise UnreachableError."""
         target = np.asarray(target, dtype=np.float64)
         if target.shape != (4, 4) or not np.all(np.isfinite(target)):
             raise InputError(f"IK target must be a finite 4x4 pose, got shape {target.shape}")
@@ -98,6 +99,8 @@ class SawyerKinematics:
                 q = np.clip(q + dq, self.lower, self.upper)
             if dp + dr / 100 < best[0] + best[1] / 100:
                 best = (dp, dr, q)
+        if best[2] is not None and best[0] <= accept_m and best[1] <= accept_deg:
+            return best[2]  # the closest configuration, within what the caller accepts as "reaches"
         raise UnreachableError(
             f"Sawyer IK found no joint solution for the hand at {np.round(target[:3, 3], 3).tolist()} "
             f"(best: {1000 * best[0]:.1f} mm / {best[1]:.1f} deg off after {len(starts)} starts)")

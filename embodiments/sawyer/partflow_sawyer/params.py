@@ -12,6 +12,10 @@ class SawyerParams:
     ik_tolerance_m: float = 0.001
     ik_tolerance_deg: float = 0.5
     ik_max_iterations: int = 200
+    reach_tolerance_m: float = 0.02
+    reach_tolerance_deg: float = 5.0
+    """A pose the arm gets this close to counts as reached: the mocap drive pulls the hand as near as the arm allows
+    (Meta-World's own experts press the far buttons with the arm at full stretch, the hand ~1 cm short)."""
     ik_restarts: int = 4
     ik_damping: float = 0.02
     pregrasp_distance_m: float = 0.08
