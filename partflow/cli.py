@@ -34,10 +34,10 @@ def cmd_backends(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_plan(args: argparse.Namespace) -> int:
-    from partflow.config import atomic_write_text, load_config
-    from partflow.session import build_backends, open_scene, plan_on_scene
-    from partflow.viz import save_plan_figure
+def _open_episode(args: argparse.Namespace):
+    """Plugins, the resolved config (written to --out), the built backends and the reset scene of a plan/run."""
+    from partflow.config import load_config
+    from partflow.session import build_backends, open_scene
 
     plugins = load_plugins()
     _print_failures(plugins)
@@ -45,7 +45,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
     out = Path(args.out)
     config.write(out)
     backends = build_backends(config, plugins.registry)
-    scene = open_scene(backends, config)
+    return config, out, backends, open_scene(backends, config)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from partflow.config import atomic_write_text
+    from partflow.session import plan_on_scene
+    from partflow.viz import save_plan_figure
+
+    config, out, backends, scene = _open_episode(args)
     try:
         plan, observation = plan_on_scene(backends, config, scene)
         record = plan.to_dict()
@@ -82,17 +90,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from partflow.closed_loop import run_episode
-    from partflow.config import atomic_write_text, load_config
-    from partflow.session import build_backends, open_scene
+    from partflow.config import atomic_write_text
     from partflow.viz import ExecutionRecorder, save_plan_figure
 
-    plugins = load_plugins()
-    _print_failures(plugins)
-    config = load_config(args.config, plugins.registry, args.set)
-    out = Path(args.out)
-    config.write(out)
-    backends = build_backends(config, plugins.registry)
-    scene = open_scene(backends, config)
+    config, out, backends, scene = _open_episode(args)
     camera = config.run.camera or scene.cameras[0]
     task = config.run.task or backends.suite.tasks[0]
     recorder = ExecutionRecorder(scene, camera, every=args.film_every)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
 import statistics
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -267,6 +266,8 @@ def plot_success(path: Path, summary: dict[str, Any], refs: dict[str, dict[str, 
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from partflow.viz import save_figure
+
     tasks = list(summary["per_task"])
     series = [(f"partflow ({label})", [summary["per_task"][t] for t in tasks])]
     series += [(name, [ref.get(t, np.nan) for t in tasks]) for name, ref in refs.items()]
@@ -280,8 +281,4 @@ def plot_success(path: Path, summary: dict[str, Any], refs: dict[str, dict[str, 
     ax.set_ylim(0, 105)
     ax.set_title(f"{label}: overall {summary['overall']:.1f}% over {summary['episodes']} episodes", fontsize=10)
     ax.legend(fontsize=7, ncols=2)
-    fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path)

@@ -77,6 +77,13 @@ def save_plan_figure(plan: Plan, path: str | Path, title: str = "") -> Path:
 
     oracle = " [ORACLE video]" if video.oracle else ""
     fig.suptitle(f"{title or plan.task}{oracle}  -  video: {video.source}, tracks: {tracks.source}", fontsize=10)
+    return save_figure(fig, path)
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Lay out, write atomically (temporary file + rename) and close a matplotlib figure."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp.png")
@@ -174,10 +181,4 @@ class ExecutionRecorder:
             ax.imshow(image)
             ax.set_title(f"step {step}", fontsize=8)
         fig.suptitle(title, fontsize=10)
-        fig.tight_layout()
-        path = Path(path)
-        tmp = path.with_name(f".{path.stem}.tmp.png")
-        fig.savefig(tmp)
-        plt.close(fig)
-        tmp.replace(path)
-        return path
+        return save_figure(fig, path)
