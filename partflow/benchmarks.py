@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from partflow.config import atomic_write_text
-from partflow.evaluation import load_results, summarise
+from partflow.evaluation import load_results, ordered_tasks, summarise
 from partflow.references import REFERENCES_BY_SUITE
 
 HEADER = """# Benchmarks
@@ -32,9 +32,7 @@ def render(results_dir: Path, out: Path) -> str:
         lines.append("No results yet.\n")
     for suite, entries in by_suite.items():
         refs = REFERENCES_BY_SUITE.get(suite, {})
-        order = list(next(iter(refs.values()), {}))
-        tasks = sorted({t for _, _, s in entries for t in s["per_task"]},
-                       key=lambda t: (order.index(t) if t in order else len(order), t))
+        tasks = ordered_tasks({t for _, _, s in entries for t in s["per_task"]}, refs)
         lines += [f"## {suite}", "", "| run | episodes | " + " | ".join(tasks) + " | overall |",
                   "|" + "---|" * (len(tasks) + 3)]
         for name, data, s in entries:

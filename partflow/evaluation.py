@@ -217,6 +217,12 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def ordered_tasks(tasks: Iterable[str], refs: dict[str, dict[str, float]]) -> list[str]:
+    """Tasks in the order of the published tables (then alphabetical for tasks they do not list)."""
+    order = list(next(iter(refs.values()), {}))
+    return sorted(tasks, key=lambda t: (order.index(t) if t in order else len(order), t))
+
+
 def write_outputs(out_dir: Path, results: dict[str, Any]) -> None:
     """results.json (atomic), results.md and success.png from the episode records."""
     from partflow.references import REFERENCES_BY_SUITE
@@ -232,7 +238,7 @@ def write_outputs(out_dir: Path, results: dict[str, Any]) -> None:
 
 def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict[str, dict[str, float]],
                     label: str) -> str:
-    tasks = list(summary["per_task"])
+    tasks = ordered_tasks(summary["per_task"], refs)
     cams = summary["cameras"]
     oracle = f" (ORACLE backends: {', '.join(results['oracles'])})" if results.get("oracles") else ""
     lines = [f"# {label}: {results.get('suite', '')} success rates (%){oracle}", "",
@@ -268,7 +274,7 @@ def plot_success(path: Path, summary: dict[str, Any], refs: dict[str, dict[str, 
 
     from partflow.viz import save_figure
 
-    tasks = list(summary["per_task"])
+    tasks = ordered_tasks(summary["per_task"], refs)
     series = [(f"partflow ({label})", [summary["per_task"][t] for t in tasks])]
     series += [(name, [ref.get(t, np.nan) for t in tasks]) for name, ref in refs.items()]
     x = np.arange(len(tasks))
