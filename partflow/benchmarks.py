@@ -33,12 +33,14 @@ def render(results_dir: Path, out: Path) -> str:
     for suite, entries in by_suite.items():
         refs = REFERENCES_BY_SUITE.get(suite, {})
         tasks = ordered_tasks({t for _, _, s in entries for t in s["per_task"]}, refs)
-        lines += [f"## {suite}", "", "| run | episodes | " + " | ".join(tasks) + " | overall |",
+        lines += [f"## {suite}", "", "| run | episodes (seeds) | " + " | ".join(tasks) + " | overall |",
                   "|" + "---|" * (len(tasks) + 3)]
         for name, data, s in entries:
             oracle = " (ORACLE: " + ", ".join(data.get("oracles", [])) + ")" if data.get("oracles") else ""
             cells = [f"{s['per_task'][t]:.1f}" if t in s["per_task"] else "-" for t in tasks]
-            lines.append(f"| [{name}]({Path(results_dir, name, 'results.md')}){oracle} | {s['episodes']} | "
+            seeds = sorted({e["seed"] for e in data["episodes"]}) or [0]
+            lines.append(f"| [{name}]({Path(results_dir, name, 'results.md')}){oracle} | {s['episodes']} "
+                         f"({seeds[0]}-{seeds[-1]}) | "
                          + " | ".join(cells) + f" | **{s['overall']:.1f}** |")
         for ref_name, ref in refs.items():
             cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
