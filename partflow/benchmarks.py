@@ -6,6 +6,7 @@ Nothing in it is typed by hand: every number of ours comes from an episode recor
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 
 from partflow.config import atomic_write_text
@@ -33,14 +34,14 @@ def render(results_dir: Path, out: Path) -> str:
     for suite, entries in by_suite.items():
         refs = REFERENCES_BY_SUITE.get(suite, {})
         tasks = ordered_tasks({t for _, _, s in entries for t in s["per_task"]}, refs)
-        lines += [f"## {suite}", "", "| run | episodes (seeds) | " + " | ".join(tasks) + " | overall |",
+        lines += [f"## {suite}", "", "| run | episodes (per task-camera) | " + " | ".join(tasks) + " | overall |",
                   "|" + "---|" * (len(tasks) + 3)]
         for name, data, s in entries:
             oracle = " (ORACLE: " + ", ".join(data.get("oracles", [])) + ")" if data.get("oracles") else ""
             cells = [f"{s['per_task'][t]:.1f}" if t in s["per_task"] else "-" for t in tasks]
-            seeds = sorted({e["seed"] for e in data["episodes"]}) or [0]
+            per_cell = Counter((e["task"], e["camera"]) for e in data["episodes"]).values() or [0]
             lines.append(f"| [{name}]({Path(results_dir, name, 'results.md')}){oracle} | {s['episodes']} "
-                         f"({seeds[0]}-{seeds[-1]}) | "
+                         f"({min(per_cell)}-{max(per_cell)}) | "
                          + " | ".join(cells) + f" | **{s['overall']:.1f}** |")
         for ref_name, ref in refs.items():
             cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
