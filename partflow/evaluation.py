@@ -116,7 +116,7 @@ def evaluate(config: ResolvedConfig, raw_config: dict[str, Any], tasks: Sequence
     episodes: list[dict[str, Any]] = []
     if results_path.exists():
         previous = load_results(results_path)
-        if previous.get("config") != config.to_dict():
+        if _without_run(previous.get("config")) != _without_run(config.to_dict()):
             raise ConfigError(f"{results_path} holds results of a different config; use another --out directory "
                               "(or delete it) to evaluate this one")
         episodes = previous["episodes"]
@@ -156,6 +156,11 @@ def evaluate(config: ResolvedConfig, raw_config: dict[str, Any], tasks: Sequence
         _WORKER.clear()
     save()
     return summarise(episodes)
+
+
+def _without_run(config: dict[str, Any] | None) -> dict[str, Any]:
+    """The part of a config that decides episode outcomes (the [run] section only names `plan`/`run`'s episode)."""
+    return {k: v for k, v in (config or {}).items() if k != "run"}
 
 
 def _keys(tasks: Iterable[str], cameras: Iterable[str], seeds: Iterable[int]) -> list[EpisodeKey]:
