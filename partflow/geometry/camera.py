@@ -67,6 +67,13 @@ def sample_depth(depth: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     return out
 
 
+def sample_valid_depth(depth: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """:func:`sample_depth` with pixels that have no measurement (0, negative or NaN) also NaN."""
+    out = sample_depth(depth, pixels)
+    out[~(out > 0)] = np.nan
+    return out
+
+
 def depth_edges(depth: np.ndarray, threshold_m: float = 0.02) -> np.ndarray:
     """Pixels next to a depth discontinuity larger than ``threshold_m`` (or next to invalid depth).
 

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from partflow.errors import InputError
+from partflow.geometry.camera import sample_valid_depth
 from partflow.geometry.rigid import RigidFitOptions, fit_rigid
 from partflow.interfaces import Tracker
 from partflow.types import CameraIntrinsics, PartMask, RGBDVideo, Tracks
@@ -27,18 +28,6 @@ from partflow_opencv.params import FlowTrackerParams
 
 _DIS_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
                 "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
-
-
-def _depth_at(depth: np.ndarray, px: np.ndarray) -> np.ndarray:
-    """Nearest-pixel depth at (M, 2) xy; NaN outside the image and where there is no measurement."""
-    h, w = depth.shape
-    xi = np.rint(px[:, 0]).astype(np.int64)
-    yi = np.rint(px[:, 1]).astype(np.int64)
-    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-    out = np.full(len(px), np.nan)
-    out[inside] = depth[yi[inside], xi[inside]]
-    out[~(out > 0)] = np.nan
-    return out
 
 
 def _backproject(px: np.ndarray, d: np.ndarray, k: CameraIntrinsics) -> np.ndarray:
@@ -82,7 +71,7 @@ class FlowTracker(Tracker):
         points = np.zeros((n, m, 2), dtype=np.float32)
         visible = np.zeros((n, m), dtype=bool)
         points[0] = queries
-        d0 = _depth_at(video.depth[0], queries)
+        d0 = sample_valid_depth(video.depth[0], queries)
         visible[0] = np.isfinite(d0)
         model = _backproject(queries, np.where(visible[0], d0, 1.0), k)  # frame-0 camera points of the queries
         masks = None
@@ -114,7 +103,7 @@ class FlowTracker(Tracker):
                     good = np.all(np.isfinite(direct), axis=1)
                     nxt[both[good]] = direct[good]
             ok = _inside(nxt, w, h)
-            d = _depth_at(video.depth[i], np.where(ok[:, None], nxt, -1.0))
+            d = sample_valid_depth(video.depth[i], np.where(ok[:, None], nxt, -1.0))
             ok &= np.isfinite(d)
             if masks is not None:
                 px = np.rint(np.where(ok[:, None], nxt, 0.0)).astype(int)
@@ -134,7 +123,7 @@ class FlowTracker(Tracker):
                 carried = model @ fitted[:3, :3].T + fitted[:3, 3]
                 seed_px = _project(carried, k)
                 lost = visible[0] & ~ok & _inside(seed_px, w, h)
-                ds = _depth_at(video.depth[i], np.where(lost[:, None], seed_px, -1.0))
+                ds = sample_valid_depth(video.depth[i], np.where(lost[:, None], seed_px, -1.0))
                 agree = lost & np.isfinite(ds) & (np.abs(ds - carried[:, 2]) < p.reseed_tolerance_m)
                 nxt[agree] = seed_px[agree]
                 ok |= agree

@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from partflow.errors import InputError
+from partflow.geometry.camera import sample_valid_depth
 from partflow.interfaces import Tracker
 from partflow.types import CameraIntrinsics, PartMask, RGBDVideo, Tracks
 from partflow_opencv.params import RGBDRigidParams
@@ -198,18 +199,6 @@ def _backproject(px: np.ndarray, d: np.ndarray, k: CameraIntrinsics) -> np.ndarr
     return np.stack([x, y, d], axis=1).astype(np.float64)
 
 
-def _depth_at(depth: np.ndarray, px: np.ndarray) -> np.ndarray:
-    """Nearest-pixel depth at (M, 2) xy; NaN outside the image and where there is no measurement."""
-    h, w = depth.shape
-    xi = np.rint(px[:, 0]).astype(np.int64)
-    yi = np.rint(px[:, 1]).astype(np.int64)
-    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-    out = np.full(len(px), np.nan)
-    out[inside] = depth[yi[inside], xi[inside]]
-    out[~(out > 0)] = np.nan
-    return out
-
-
 def _row_median(values: np.ndarray, keep: np.ndarray, empty: float) -> np.ndarray:
     """Median of each row of ``values`` over its ``keep`` entries (``empty`` for a row that keeps none)."""
     count = keep.sum(axis=1)
@@ -359,7 +348,7 @@ class RGBDRigidTracker(Tracker):
 
         points = np.zeros((n, len(queries), 2), dtype=np.float32)
         visible = np.zeros((n, len(queries)), dtype=bool)
-        dq = _depth_at(video.depth[0], queries)
+        dq = sample_valid_depth(video.depth[0], queries)
         ok0 = np.isfinite(dq)
         xq = _backproject(queries, np.where(ok0, dq, 1.0), k)
         for i in range(min(lost_at, n)):
@@ -370,7 +359,7 @@ class RGBDRigidTracker(Tracker):
             inside = ok0 & (pc[:, 2] > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
             # a query is visible where lifting it as the planner will (its pixel, the depth measured there) lands near
             # where the motion carries it: not occluded, not off the part, not on a steep depth slope
-            measured = _depth_at(video.depth[i], uv)
+            measured = sample_valid_depth(video.depth[i], uv)
             lifted = _backproject(uv, np.where(np.isfinite(measured), measured, 0.0), k)
             error = np.where(inside & np.isfinite(measured), np.linalg.norm(lifted - pc, axis=1), np.inf)
             limit = p.lift_tolerance_m
@@ -655,7 +644,7 @@ class RGBDRigidTracker(Tracker):
                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
         nxt = nxt.reshape(-1, 2)
         ok = (st.ravel() == 1) & (st_b.ravel() == 1) & (np.linalg.norm(back.reshape(-1, 2) - prev.reshape(-1, 2), axis=1) < 1.0)
-        d = _depth_at(depth_cur, nxt)
+        d = sample_valid_depth(depth_cur, nxt)
         ok &= np.isfinite(d)
         if ok.sum() < 6:
             return None
