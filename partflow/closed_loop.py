@@ -61,8 +61,7 @@ def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: 
         failed_grasps = sum(a.get("outcome") in ("stalled", "unreachable") for a in attempts)
         options = PlannerOptions(**{**asdict(config.planner), "seed": config.planner.seed + attempt,
                                     "grasp_rank_offset": config.planner.grasp_rank_offset + failed_grasps})
-        planner = backends.planner(config)
-        planner.options = options
+        planner = backends.planner(config, options)
         timings: dict[str, float] = {}
         record: dict[str, Any] = {"attempt": attempt}
         try:

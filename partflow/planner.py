@@ -20,7 +20,7 @@ from partflow.geometry.rigid import RigidFitOptions, fit_rigid, rotation_angle_d
 from partflow.geometry.scene_flow import LiftOptions, lift_tracks
 from partflow.geometry.trajectory import accumulate, apply_motion, carry_point
 from partflow.interfaces import Embodiment, GraspDetector, Segmenter, Tracker, VideoGenerator
-from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidFit, Tracks
+from partflow.types import Grasp, Observation, Plan, RGBDVideo, RigidFit, Tracks
 
 
 @dataclass
@@ -104,10 +104,6 @@ def pose_variants(grasp: Grasp) -> list[np.ndarray]:
     up to 3 cm shallower (the fingers are 9 cm long); a fingertip contact is unchanged by a turn about its approach
     axis, may land 1.5 cm from the face centre the detector chose, and may come in up to 20 deg off the stroke.
     """
-    def about_z(angle: float) -> np.ndarray:
-        c, s_ = np.cos(angle), np.sin(angle)
-        return np.array([[c, -s_, 0, 0], [s_, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
-
     def shifted(x: float, y: float, z: float) -> np.ndarray:
         t = np.eye(4)
         t[:3, 3] = [x, y, z]
@@ -115,19 +111,27 @@ def pose_variants(grasp: Grasp) -> list[np.ndarray]:
 
     if grasp.kind == "grasp":
         offsets = [shifted(0, 0, -d) for d in (0.0, 0.005, 0.01, 0.02, 0.03)]
-        turns = [about_z(a) for a in (0.0, np.pi)]
+        turns = [_turn((0, 0, 1), a) for a in (0.0, np.pi)]
         return [grasp.pose @ offset @ turn for offset in offsets for turn in turns]
     offsets = [shifted(0, 0, 0)] + [shifted(0.015 * np.cos(a), 0.015 * np.sin(a), 0) for a in np.arange(4) * np.pi / 2]
-    turns = [about_z(a) for a in (0.0, np.pi / 2)]
+    turns = [_turn((0, 0, 1), a) for a in (0.0, np.pi / 2)]
     # a push may also come in up to 20 deg off the stroke: it still presses along it
-    tilts = [_tilt(axis, np.deg2rad(20.0)) for axis in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0))]
+    tilts = [_turn(axis, np.deg2rad(20.0)) for axis in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0))]
     return [grasp.pose @ offset @ turn for offset in offsets for turn in turns] + [grasp.pose @ t for t in tilts]
 
 
-def _tilt(axis: tuple[float, float, float], angle: float) -> np.ndarray:
+def _turn(axis: tuple[float, float, float], angle: float) -> np.ndarray:
+    """A 4x4 rotation by ``angle`` about ``axis`` of the grasp's own frame."""
     t = np.eye(4)
     t[:3, :3] = Rotation.from_rotvec(np.asarray(axis, dtype=np.float64) * angle).as_matrix()
     return t
+
+
+def _centre_frame(part_points: np.ndarray) -> np.ndarray:
+    """Without a grasp detector the trajectory is the part's own frame: its centre, world-aligned axes."""
+    pose = np.eye(4)
+    pose[:3, 3] = np.median(part_points, axis=0)
+    return pose
 
 
 @contextmanager
@@ -188,12 +192,16 @@ class Planner:
             part_poses = accumulate(steps)
         carry_rotation = all(rotation_angle_deg(t) <= opts.max_step_rotation_deg for t in steps)
         with _timed(timings, "grasp"):
-            grasps = self._grasp_candidates(observation, mask, part_poses)
+            part_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera,
+                                          mask.mask)
+            if len(part_points) == 0:
+                raise PlanningError("the part mask covers no pixel with valid depth")
+            grasps = self._grasp_candidates(observation, part_points, part_poses)
             if grasps and opts.grasp_rank_offset:
                 k = opts.grasp_rank_offset % len(grasps)
                 grasps = grasps[k:] + grasps[:k]
             candidates = ([(g, pose) for g in grasps for pose in pose_variants(g)] if grasps
-                          else [self._part_frame(observation, mask)])
+                          else [(None, _centre_frame(part_points))])
         flange = None
         grasp, initial = candidates[0]
         follow = apply_motion if carry_rotation else carry_point
@@ -325,22 +333,11 @@ class Planner:
         raise PlanningError(f"frame {n}: only {count} tracked points survive in both frames (need >= 3): "
                             f"{int(tracks.visible[n].sum())} of {tracks.num_points} tracks are still visible")
 
-    def _part_frame(self, observation: Observation, mask: PartMask) -> tuple[None, np.ndarray]:
-        """Without a grasp detector the trajectory is the part's own frame: its centre, world-aligned axes."""
-        points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera, mask.mask)
-        if len(points) == 0:
-            raise PlanningError("the part mask covers no pixel with valid depth")
-        pose = np.eye(4)
-        pose[:3, 3] = np.median(points, axis=0)
-        return None, pose
-
-    def _grasp_candidates(self, observation: Observation, mask: PartMask, part_poses: np.ndarray) -> list[Grasp] | None:
+    def _grasp_candidates(self, observation: Observation, part_points: np.ndarray,
+                          part_poses: np.ndarray) -> list[Grasp] | None:
         """Ranked grasps from the detector (None when no detector or no embodiment is configured)."""
         if self.grasp_detector is None or self.embodiment is None:
             return None
-        part_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera, mask.mask)
-        if len(part_points) == 0:
-            raise PlanningError("the part mask covers no pixel with valid depth")
         scene_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera,
                                        stride=self.options.scene_cloud_stride)
         grasps = self.grasp_detector.detect(part_points, scene_points, self.embodiment.gripper_model(), part_poses,

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from partflow.config import ResolvedConfig
 from partflow.errors import ConfigError
 from partflow.interfaces import Embodiment, GraspDetector, Scene, Segmenter, Suite, Tracker, VideoGenerator
-from partflow.planner import Planner
+from partflow.planner import Planner, PlannerOptions
 from partflow.registry import BackendRegistry
 from partflow.types import Observation, Plan
 
@@ -30,9 +30,10 @@ class Backends:
             if backend is not None:
                 backend.bind_scene(scene)
 
-    def planner(self, config: ResolvedConfig) -> Planner:
+    def planner(self, config: ResolvedConfig, options: PlannerOptions | None = None) -> Planner:
+        """A planner over these backends, with the config's planner options (or ``options``)."""
         return Planner(self.segmenter, self.video_generator, self.tracker, self.grasp_detector, self.embodiment,
-                       config.planner)
+                       options or config.planner)
 
 
 def build_backends(config: ResolvedConfig, registry: BackendRegistry) -> Backends:
