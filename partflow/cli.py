@@ -88,6 +88,34 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    from partflow.config import parse_override, resolve_config
+    from partflow.dataset import check_seeds, record
+    from partflow.errors import ConfigError
+    from partflow.evaluation import parse_seeds
+
+    seeds = parse_seeds(args.seeds)
+    check_seeds(args.suite, seeds)  # before the (slow) suite is built
+    for text in args.set:
+        if parse_override(text)[0] != "suite":
+            raise ConfigError(f"override {text!r}: partflow record takes only suite.key=value overrides")
+    plugins = load_plugins()
+    _print_failures(plugins)
+    config = resolve_config({"suite": {"name": args.suite}}, plugins.registry, args.set, source="partflow record")
+    suite = config.build(plugins.registry, "suite")
+    try:
+        summary = record(suite, Path(args.out), tasks=_split(args.tasks), cameras=_split(args.cameras), seeds=seeds,
+                         num_frames=args.frames, suite_name=config.backends["suite"].name,
+                         progress=not args.no_progress)
+    finally:
+        close = getattr(suite, "close", None)
+        if callable(close):
+            close()
+    print(f"{len(summary.recorded)} clips recorded, {len(summary.skipped)} skipped (already valid) in "
+          f"{summary.wall_time_s:.1f} s. Outputs: {args.out}/<task>/<camera>/seed_NNNNN.h5, {summary.manifest}")
+    return 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from partflow.closed_loop import run_episode
     from partflow.config import atomic_write_text
@@ -163,6 +191,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("record", help="record robot-less RGBD demonstration clips (oracle futures) to HDF5 (resumable)",
+                       description="Record one clip per task x camera x seed of a suite: the scene's oracle robot-less "
+                                   "future (frames 0..N: RGB, depth, part masks, part poses, calibration), one HDF5 "
+                                   "file each at DIR/<task>/<camera>/seed_NNNNN.h5, and DIR/manifest.json (format: "
+                                   "docs/dataset.md). Running it again keeps valid clips and records only the rest. "
+                                   "Meta-World's evaluation seeds 0-24 are refused.")
+    p.add_argument("--suite", required=True, help="suite backend, e.g. metaworld or testscene")
+    p.add_argument("--set", action="append", default=[], metavar="suite.KEY=VALUE",
+                   help="override a suite parameter (repeatable), e.g. --set suite.width=640")
+    p.add_argument("--tasks", default="", help="comma-separated task names (default: all of the suite's)")
+    p.add_argument("--cameras", default="", help="comma-separated camera names (default: all of the suite's)")
+    p.add_argument("--seeds", default="100-104", help="seeds, e.g. 100-104 or 100,103 (default 100-104)")
+    p.add_argument("--frames", type=int, default=16, help="future frames N per clip (default 16; N+1 are stored)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("benchmarks", help="regenerate BENCHMARKS.md from results/*/results.json",
                        description="Regenerate BENCHMARKS.md from the results.json files that partflow eval wrote.")
