@@ -1,0 +1,108 @@
+"""``ModelConfig``: everything that defines a video model, serialisable to and from JSON (a light module: no torch)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+OBJECTIVES: tuple[str, ...] = ("regression", "diffusion")
+
+
+@dataclass
+class ModelConfig:
+    """The architecture, the channels and the objective of a video model (the weights are stored beside it)."""
+
+    size: int = 64
+    """Side (pixels) of the square part-centred view the network sees."""
+    frames: int = 8
+    """Future frames T the network generates (the video is frame 0 plus these)."""
+    channels: tuple[int, ...] = (32, 64, 128)
+    """U-Net level widths; every level after the first halves the resolution."""
+    num_tasks: int = 1
+    """Rows of the learned task embedding."""
+    task_names: tuple[str, ...] = ()
+    """Task sentences (or names), one per embedding row, in row order; empty when tasks are indexed directly."""
+    depth_scale: float = 0.3
+    """Metres either side of the frame-0 part's median depth at which the depth channel saturates at +-1."""
+    objective: str = "regression"
+    """'regression' (one deterministic pass) or 'diffusion' (DDPM, v-prediction, DDIM sampling)."""
+    seed: int = 0
+    """Seed of the weight initialisation (and of training, for whoever trains the model)."""
+    part_weight: float = 5.0
+    """Loss weight of the part's pixels (the union of its masks over the clip) against the others' 1."""
+    train_timesteps: int = 100
+    """Diffusion training timesteps (diffusion only)."""
+
+    def __post_init__(self) -> None:
+        self.channels = tuple(self.channels)
+        self.task_names = tuple(self.task_names)
+        for key in ("size", "frames", "num_tasks", "seed", "train_timesteps"):
+            value = getattr(self, key)
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ValueError(f"{key} must be an integer, got {value!r}")
+        if not self.channels or any(not isinstance(c, int) or isinstance(c, bool) or c < 1 for c in self.channels):
+            raise ValueError(f"channels must be a non-empty list of positive integers, got {list(self.channels)}")
+        multiple = 2 ** (len(self.channels) - 1)
+        if self.size < multiple or self.size % multiple:
+            raise ValueError(f"size must be a positive multiple of {multiple} (2 ** (levels - 1)) for {len(self.channels)} "
+                             f"levels, got {self.size}")
+        if self.frames < 1:
+            raise ValueError(f"frames must be >= 1, got {self.frames}")
+        if self.num_tasks < 1:
+            raise ValueError(f"num_tasks must be >= 1, got {self.num_tasks}")
+        if self.task_names:
+            if any(not isinstance(n, str) or not n for n in self.task_names):
+                raise ValueError(f"task_names must be non-empty strings, got {list(self.task_names)}")
+            if len(set(self.task_names)) != len(self.task_names):
+                raise ValueError(f"task_names must be unique, got {list(self.task_names)}")
+            if len(self.task_names) != self.num_tasks:
+                raise ValueError(f"num_tasks is {self.num_tasks} but {len(self.task_names)} task_names are given")
+        if not isinstance(self.depth_scale, int | float) or not self.depth_scale > 0:
+            raise ValueError(f"depth_scale must be a positive number of metres, got {self.depth_scale!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+        if not isinstance(self.part_weight, int | float) or not self.part_weight >= 1:
+            raise ValueError(f"part_weight must be a number >= 1, got {self.part_weight!r}")
+        if self.train_timesteps < 2:
+            raise ValueError(f"train_timesteps must be >= 2, got {self.train_timesteps}")
+
+    def task_index(self, task: str) -> int:
+        """The embedding row of ``task`` (one of ``task_names``)."""
+        try:
+            return self.task_names.index(task)
+        except ValueError:
+            known = ", ".join(repr(n) for n in self.task_names) or "none (this model indexes tasks directly)"
+            raise KeyError(f"unknown task {task!r}; the model knows {known}") from None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (tuples as lists)."""
+        return {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
+        """Build from a dict such as :meth:`to_dict` gives; an unknown key is a ValueError that names it."""
+        if not isinstance(data, dict):
+            raise ValueError(f"a model config must be a JSON object, got {type(data).__name__}")
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise ValueError(f"unknown model config key(s) {', '.join(map(repr, unknown))}; valid keys: {', '.join(known)}")
+        return cls(**data)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    @classmethod
+    def from_json(cls, text: str) -> ModelConfig:
+        return cls.from_dict(json.loads(text))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(self.to_json() + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> ModelConfig:
+        return cls.from_json(Path(path).read_text())
+

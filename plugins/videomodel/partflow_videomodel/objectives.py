@@ -1,0 +1,187 @@
+"""Two ways to train and run the same U-Net: deterministic regression and DDPM diffusion (v-prediction, DDIM sampling).
+
+Both work in normalised channels (:mod:`partflow_videomodel.normalize`) and on the same target, the change of every
+future frame from frame 0 (``frames - cond``, in [-2, 2]): the static scene costs the network nothing. Both weight the
+pixels of the part (the union of its masks over the clip, frame 0 included) ``part_weight`` times the others, and both
+return frames (``cond + change``, clipped to [-1, 1]) that :meth:`ChannelCodec.decode
+<partflow_videomodel.normalize.ChannelCodec.decode>` (or :func:`decode_batch`) maps back to uint8 RGB, depth in metres
+and a bool mask.
+
+Shapes: ``cond`` (B, 5, H, W) frame 0, ``frames`` (B, 5, T, H, W) the future frames, ``task`` (B,) long.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import torch
+
+from partflow_videomodel.normalize import MASK_CHANNEL, ChannelCodec, Frames
+
+if TYPE_CHECKING:
+    from partflow_videomodel.config import ModelConfig
+
+
+class VideoNet(Protocol):
+    """What the objectives need of a network (``UNet`` is one)."""
+
+    frames: int
+
+    def __call__(self, x: torch.Tensor, cond: torch.Tensor, task: torch.Tensor,
+                 timestep: torch.Tensor | None = None) -> torch.Tensor: ...
+
+
+def part_weights(cond: torch.Tensor, frames: torch.Tensor, part_weight: float) -> torch.Tensor:
+    """(B, 1, 1, H, W) per-pixel loss weights: ``part_weight`` inside the union of the part masks over the clip, else 1."""
+    union = (cond[:, MASK_CHANNEL] > 0) | (frames[:, MASK_CHANNEL] > 0).any(dim=1)
+    return (1.0 + (part_weight - 1.0) * union.to(frames.dtype))[:, None, None]
+
+
+def _check(cond: torch.Tensor, frames: torch.Tensor | None, task: torch.Tensor) -> None:
+    if cond.ndim != 4:
+        raise ValueError(f"cond must be (B, C, H, W), got {tuple(cond.shape)}")
+    if frames is not None and (frames.ndim != 5 or frames.shape[:2] != cond.shape[:2] or frames.shape[3:] != cond.shape[2:]):
+        raise ValueError(f"frames must be (B, C, T, H, W) matching cond {tuple(cond.shape)}, got {tuple(frames.shape)}")
+    if task.shape != cond.shape[:1]:
+        raise ValueError(f"task must hold one index per clip, got shape {tuple(task.shape)} for {cond.shape[0]} clips")
+
+
+def _future_shape(model: VideoNet, cond: torch.Tensor) -> tuple[int, ...]:
+    b, c, h, w = cond.shape
+    return (b, c, model.frames, h, w)
+
+
+@dataclass
+class RegressionObjective:
+    """Predict the change from frame 0 in one deterministic pass; weighted L1 loss."""
+
+    part_weight: float = 5.0
+    name = "regression"
+
+    def __post_init__(self) -> None:
+        if not self.part_weight >= 1:
+            raise ValueError(f"part_weight must be >= 1, got {self.part_weight}")
+
+    def loss(self, model: VideoNet, cond: torch.Tensor, frames: torch.Tensor, task: torch.Tensor,
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        """Weighted mean absolute error of the predicted change (``generator`` is unused; it keeps the signature)."""
+        _check(cond, frames, task)
+        change = frames - cond[:, :, None]
+        pred = model(torch.zeros_like(frames), cond, task)
+        w = part_weights(cond, frames, self.part_weight)
+        return (w * (pred - change).abs()).mean() / w.mean()
+
+    @torch.no_grad()
+    def predict(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        """The future frames (B, 5, T, H, W): frame 0 plus the predicted change, clipped to [-1, 1]."""
+        _check(cond, None, task)
+        change = model(cond.new_zeros(_future_shape(model, cond)), cond, task)
+        return (cond[:, :, None] + change).clamp(-1.0, 1.0)
+
+    def generate(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor, **_: object) -> torch.Tensor:
+        """:meth:`predict` (sampling options are ignored): the common entry point of both objectives."""
+        return self.predict(model, cond, task)
+
+
+def cosine_alpha_bar(timesteps: int, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
+    """Cumulative signal fractions alpha_bar_t, t = 0 .. timesteps - 1, of the cosine schedule (Nichol & Dhariwal 2021):
+    ``f(t) = cos^2(((t / T + s) / (1 + s)) pi / 2)``, alpha_bar_t = f(t + 1) / f(0), betas clipped at ``max_beta``."""
+    f = [math.cos(((i / timesteps + s) / (1 + s)) * math.pi / 2) ** 2 for i in range(timesteps + 1)]
+    betas = torch.tensor([min(1 - f[i + 1] / f[i], max_beta) for i in range(timesteps)], dtype=torch.float64)
+    return torch.cumprod(1 - betas, dim=0)
+
+
+class DiffusionObjective:
+    """DDPM on the change from frame 0: cosine schedule over ``timesteps`` (100) training steps, v-prediction, MSE
+    weighted like the regression; deterministic DDIM sampling (eta = 0) with any number of steps."""
+
+    name = "diffusion"
+
+    def __init__(self, timesteps: int = 100, part_weight: float = 5.0) -> None:
+        if timesteps < 2:
+            raise ValueError(f"timesteps must be >= 2, got {timesteps}")
+        if not part_weight >= 1:
+            raise ValueError(f"part_weight must be >= 1, got {part_weight}")
+        self.timesteps, self.part_weight = int(timesteps), float(part_weight)
+        self.alpha_bar = cosine_alpha_bar(self.timesteps)
+
+    def _coefficients(self, t: torch.Tensor, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """sqrt(alpha_bar_t) and sqrt(1 - alpha_bar_t), shaped to broadcast against ``like`` (B, ...)."""
+        ab = self.alpha_bar.to(like.device)[t.to(like.device)]
+        shape = (-1,) + (1,) * (like.ndim - 1)
+        return ab.sqrt().to(like.dtype).reshape(shape), (1 - ab).sqrt().to(like.dtype).reshape(shape)
+
+    def q_sample(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The noisy ``x_t = a x0 + sigma eps`` and its v-target ``v = a eps - sigma x0``."""
+        a, sigma = self._coefficients(t, x0)
+        return a * x0 + sigma * noise, a * noise - sigma * x0
+
+    def loss(self, model: VideoNet, cond: torch.Tensor, frames: torch.Tensor, task: torch.Tensor,
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        """Weighted mean squared error of the predicted v at uniformly drawn timesteps (``generator`` draws t and noise)."""
+        _check(cond, frames, task)
+        x0 = frames - cond[:, :, None]
+        t = torch.randint(0, self.timesteps, (x0.shape[0],), generator=generator, device=x0.device)
+        noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
+        x_t, v = self.q_sample(x0, t, noise)
+        pred = model(x_t, cond, task, t)
+        w = part_weights(cond, frames, self.part_weight)
+        return (w * (pred - v) ** 2).mean() / w.mean()
+
+    def schedule(self, steps: int) -> list[int]:
+        """The DDIM timesteps, evenly spaced from ``timesteps - 1`` down to 0 (``steps`` of them, at most ``timesteps``)."""
+        if not 1 <= steps <= self.timesteps:
+            raise ValueError(f"steps must be in 1..{self.timesteps}, got {steps}")
+        if steps == 1:
+            return [self.timesteps - 1]
+        return [round((self.timesteps - 1) * (1 - i / (steps - 1))) for i in range(steps)]
+
+    @torch.no_grad()
+    def sample(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor, steps: int = 10,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+        """DDIM (eta = 0) from Gaussian noise drawn with ``generator``: the future frames (B, 5, T, H, W) in [-1, 1].
+
+        Each step's estimate of the change is clipped to the range that keeps ``cond + change`` in [-1, 1].
+        """
+        _check(cond, None, task)
+        shape = _future_shape(model, cond)
+        lo, hi = (-1.0 - cond)[:, :, None], (1.0 - cond)[:, :, None]
+        x = torch.randn(shape, generator=generator, dtype=cond.dtype, device=cond.device)
+        ts = self.schedule(steps)
+        x0 = x
+        for i, step in enumerate(ts):
+            t = torch.full((shape[0],), step, dtype=torch.long, device=cond.device)
+            a, sigma = self._coefficients(t, x)
+            v = model(x, cond, task, t)
+            x0 = torch.maximum(torch.minimum(a * x - sigma * v, hi), lo)
+            if i + 1 < len(ts):
+                eps = (x - a * x0) / sigma
+                a_next, sigma_next = self._coefficients(torch.full_like(t, ts[i + 1]), x)
+                x = a_next * x0 + sigma_next * eps
+        return cond[:, :, None] + x0
+
+    def generate(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor, steps: int = 10,
+                 generator: torch.Generator | None = None) -> torch.Tensor:
+        """:meth:`sample`: the common entry point of both objectives."""
+        return self.sample(model, cond, task, steps=steps, generator=generator)
+
+
+Objective = RegressionObjective | DiffusionObjective
+
+
+def make_objective(config: ModelConfig) -> Objective:
+    """The objective a :class:`~partflow_videomodel.config.ModelConfig` names."""
+    if config.objective == "regression":
+        return RegressionObjective(part_weight=config.part_weight)
+    return DiffusionObjective(timesteps=config.train_timesteps, part_weight=config.part_weight)
+
+
+def decode_batch(x: torch.Tensor, codecs: Sequence[ChannelCodec], saturation: float = 1.0) -> list[Frames]:
+    """Frames (B, 5, T, H, W) in normalised channels -> one :class:`Frames` per clip (uint8 RGB, metres, bool mask),
+    each decoded with its own clip's codec (its frame-0 reference depth)."""
+    if len(codecs) != x.shape[0]:
+        raise ValueError(f"one codec per clip: {len(codecs)} codecs for {x.shape[0]} clips")
+    return [codec.decode(x[i], saturation) for i, codec in enumerate(codecs)]
