@@ -91,10 +91,12 @@ class GraspDetector(Backend):
 
     @abstractmethod
     def detect(self, part_points: np.ndarray, scene_points: np.ndarray, gripper: GripperModel,
-               part_motion: np.ndarray | None = None, viewpoint: np.ndarray | None = None) -> list[Grasp]:
+               part_motion: np.ndarray | None = None, viewpoint: np.ndarray | None = None,
+               body_points: np.ndarray | None = None) -> list[Grasp]:
         """Grasps best first. ``part_points``/``scene_points`` are world-frame (M, 3); ``part_motion`` the predicted
         part displacements from frame 0 (N+1, 4, 4), which tells a pushed part from a held one; ``viewpoint`` the
-        camera position the (single-view) clouds were seen from."""
+        camera position the (single-view) clouds were seen from; ``body_points`` the cloud of the whole rigid body
+        the part belongs to, when it is larger than the part (a detector may ignore it)."""
 
 
 @dataclass

@@ -5,6 +5,7 @@ segment -> generate -> track -> lift (scene flow) -> fit (per-frame SE(3)) -> gr
 
 from __future__ import annotations
 
+import inspect
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from partflow.geometry.rigid import RigidFitOptions, fit_rigid, rotation_angle_d
 from partflow.geometry.scene_flow import LiftOptions, lift_tracks
 from partflow.geometry.trajectory import accumulate, apply_motion, carry_point
 from partflow.interfaces import Embodiment, GraspDetector, Segmenter, Tracker, VideoGenerator
-from partflow.types import Grasp, Observation, Plan, RGBDVideo, RigidFit, Tracks
+from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidFit, Tracks
 
 
 @dataclass
@@ -47,6 +48,10 @@ class PlannerOptions:
     min_inlier_fraction: float = 0.5
     max_rmse_m: float = 0.01
     """A fit whose inlier RMSE exceeds this makes the plan unreliable."""
+    lost_tracks: Literal["mask-centroid", "cut"] = "mask-centroid"
+    """What the fit does from the frame on which too few tracks survive (a part that spins, turns edge-on or is
+    lifted fast): 'mask-centroid' follows the translation of the video's own part mask (median of its lifted depth)
+    when the video carries masks, and cuts otherwise; 'cut' ends the plan at the last followable frame."""
     grasp_rank_offset: int = 0
     """Skip this many of the detector's best grasps (the closed loop raises it after a grasp failed in execution,
     so a replan tries the next grasp instead of repeating the failed one)."""
@@ -169,6 +174,7 @@ class Planner:
         opts = self.options
         timings: dict[str, float] = {}
         warnings: list[str] = []
+        notes: list[str] = []
 
         with _timed(timings, "segment"):
             mask = self.segmenter.segment(observation, task)
@@ -188,7 +194,7 @@ class Planner:
         with _timed(timings, "lift"):
             flow = lift_tracks(tracks, video, LiftOptions(opts.drop_depth_edges, opts.edge_threshold_m))
         with _timed(timings, "fit"):
-            fits, steps = self._fit_motion(flow.points, flow.valid, tracks, video, warnings)
+            fits, steps = self._fit_motion(flow.points, flow.valid, tracks, video, warnings, notes)
             part_poses = accumulate(steps)
         carry_rotation = all(rotation_angle_deg(t) <= opts.max_step_rotation_deg for t in steps)
         with _timed(timings, "grasp"):
@@ -196,7 +202,7 @@ class Planner:
                                           mask.mask)
             if len(part_points) == 0:
                 raise PlanningError("the part mask covers no pixel with valid depth")
-            grasps = self._grasp_candidates(observation, part_points, part_poses)
+            grasps = self._grasp_candidates(observation, mask, part_points, part_poses)
             if grasps and opts.grasp_rank_offset:
                 k = opts.grasp_rank_offset % len(grasps)
                 grasps = grasps[k:] + grasps[:k]
@@ -242,6 +248,7 @@ class Planner:
             "tracker_source": tracks.source,
             "carries_rotation": carry_rotation,
             "frames_planned": len(steps),
+            "notes": notes,
         }
         if not carry_rotation:
             diagnostics["note"] = (f"the part turns more than {opts.max_step_rotation_deg:.0f} deg between two frames: "
@@ -255,17 +262,33 @@ class Planner:
 
     # ------------------------------------------------------------------------------------------------------------------
     def _fit_motion(self, points: np.ndarray, valid: np.ndarray, tracks: Tracks, video: RGBDVideo,
-                    warnings: list[str]) -> tuple[list[RigidFit], list[np.ndarray]]:
+                    warnings: list[str], notes: list[str]) -> tuple[list[RigidFit], list[np.ndarray]]:
         opts = self.options
         rigid = RigidFitOptions(inlier_threshold_m=opts.inlier_threshold_m, seed=opts.seed,
                                 rotation_evidence_m=opts.rotation_evidence_m)
         fits: list[RigidFit] = []
         steps: list[np.ndarray] = []
         previous_disp = np.eye(4)
+        centroids = self._mask_centroids(video) if opts.lost_tracks == "mask-centroid" else None
+        lost_from: int | None = None
         for n in range(1, len(points)):
             ref = n - 1 if opts.fit_reference == "previous" else 0
             both = valid[ref] & valid[n]
             count = int(both.sum())
+            if (lost_from is not None or count < 3) and centroids is not None \
+                    and np.isfinite(centroids[n - 1:n + 1]).all():
+                # the tracks are lost, the video's part mask is not: follow its translation for the rest of the plan
+                if lost_from is None:
+                    lost_from = n
+                    notes.append(f"frames {n}-{len(points) - 1}: too few tracks survive ({count}); the plan follows "
+                                 "the translation of the video's part mask (mask centroid) from there")
+                step = np.eye(4)
+                step[:3, 3] = centroids[n] - centroids[n - 1]
+                fits.append(RigidFit(step, count, count, 0.0))
+                steps.append(step)
+                continue
+            if lost_from is not None:
+                break  # the mask left the image or lost its depth too
             if count < 3:
                 if n - 1 < opts.min_plan_frames:
                     self._raise_lost(n, count, tracks, video)
@@ -286,6 +309,18 @@ class Planner:
             if fit.rmse > opts.max_rmse_m:
                 warnings.append(f"frame {n}: fit residual {1000 * fit.rmse:.1f} mm > {1000 * opts.max_rmse_m:.1f} mm")
         return fits, steps
+
+    def _mask_centroids(self, video: RGBDVideo) -> np.ndarray | None:
+        """(N+1, 3) median world point of the video's part mask per frame (NaN where the mask has no valid depth), or
+        None when the video carries no masks."""
+        if video.masks is None:
+            return None
+        out = np.full((video.num_frames, 3), np.nan)
+        for i in range(video.num_frames):
+            pts = depth_to_points(video.depth[i], video.intrinsics, video.world_from_camera, video.masks[i])
+            if len(pts) >= 3:
+                out[i] = np.median(pts, axis=0)
+        return out
 
     def _check_reach(self, trajectory: np.ndarray) -> tuple[list[np.ndarray | None], list[tuple[int, str]], float]:
         """IK for the pre-grasp and every waypoint's flange pose; returns the joint solutions (None where unreachable),
@@ -333,15 +368,20 @@ class Planner:
         raise PlanningError(f"frame {n}: only {count} tracked points survive in both frames (need >= 3): "
                             f"{int(tracks.visible[n].sum())} of {tracks.num_points} tracks are still visible")
 
-    def _grasp_candidates(self, observation: Observation, part_points: np.ndarray,
+    def _grasp_candidates(self, observation: Observation, mask: PartMask, part_points: np.ndarray,
                           part_poses: np.ndarray) -> list[Grasp] | None:
         """Ranked grasps from the detector (None when no detector or no embodiment is configured)."""
         if self.grasp_detector is None or self.embodiment is None:
             return None
         scene_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera,
                                        stride=self.options.scene_cloud_stride)
+        extra = {}
+        accepts = inspect.signature(self.grasp_detector.detect).parameters
+        if "body_points" in accepts and mask.track_mask is not None and (mask.track_mask & ~mask.mask).any():
+            extra["body_points"] = depth_to_points(observation.depth, observation.intrinsics,
+                                                   observation.world_from_camera, mask.tracked)
         grasps = self.grasp_detector.detect(part_points, scene_points, self.embodiment.gripper_model(), part_poses,
-                                            viewpoint=observation.world_from_camera[:3, 3])
+                                            viewpoint=observation.world_from_camera[:3, 3], **extra)
         if not grasps:
             raise PlanningError("the grasp detector returned no grasp")
         return grasps

@@ -209,14 +209,14 @@ def test_reset_is_seeded_and_reproducible(scenes) -> None:
 
 
 def test_step_mocap_counts_steps_and_stops_at_the_cap() -> None:
-    scene = MetaWorldSuite(MetaWorldParams(max_steps=3)).make_scene("handle-press")
+    scene = MetaWorldSuite(MetaWorldParams(max_steps=3, mocap_box="task")).make_scene("handle-press")
     try:
         assert (scene.steps_taken, scene.max_steps, scene.done) == (0, 3, False)
         low, high = scene.mocap_bounds
         for i in range(3):
             assert scene.step_mocap(high + 1.0, np.array([1.0, 0.0, 1.0, 0.0]), gripper=0.5) is False
             assert scene.steps_taken == i + 1
-        np.testing.assert_allclose(scene.data.mocap_pos[0], high)  # clipped to Meta-World's mocap box
+        np.testing.assert_allclose(scene.data.mocap_pos[0], high)  # clipped to the task's mocap box
         assert scene.done and "success" in scene.last_info
         with pytest.raises(PlanningError, match="reset"):
             scene.step_mocap(low)
@@ -306,3 +306,16 @@ def test_oracle_future_checks_its_options(scenes) -> None:
     video = scene.oracle_future("corner2", 4, horizon=20, stop_at_success=False)  # too short to reach success
     assert video.num_frames == 5 and not scene.last_oracle_info["expert_success"]
     assert scene.last_oracle_info["frame_steps"][-1] == 20
+
+
+def test_above_table_mocap_box_keeps_only_the_floor() -> None:
+    scene = MetaWorldSuite(MetaWorldParams(max_steps=3)).make_scene("door-close")
+    try:
+        low, high = scene.mocap_bounds
+        task_low = np.asarray(scene.env.mocap_low)
+        assert np.all(np.isinf(low[:2])) and np.all(np.isinf(high)) and low[2] == task_low[2]
+        target = np.array([0.0, task_low[1] - 0.05, task_low[2] - 0.05])  # nearer the robot than env.step allows
+        scene.step_mocap(target, np.array([1.0, 0.0, 1.0, 0.0]))
+        np.testing.assert_allclose(scene.data.mocap_pos[0], [target[0], target[1], task_low[2]])
+    finally:
+        scene.close()

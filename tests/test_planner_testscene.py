@@ -100,7 +100,25 @@ class _FreezeTracker:
 def test_lost_tracks_raise_a_named_error(registry, border, error):
     plan, scene, backends, cfg = _plan(registry)
     planner = Planner(backends.segmenter, backends.video_generator, _FreezeTracker(backends.tracker, border),
-                      options=PlannerOptions())
+                      options=PlannerOptions(lost_tracks="cut"))
     with pytest.raises(error, match="frame 2"):
         planner.plan(scene.observe("front"), scene.task)
     scene.close()
+
+
+def test_lost_tracks_fall_back_to_the_video_mask_translation(registry):
+    """With tracks lost after frame 1, a video that carries part masks still gives a whole plan: the slide's
+    translation is followed by the mask's centroid (the panel slides without turning)."""
+    plan, scene, backends, cfg = _plan(registry, "run.task=slide")
+    planner = Planner(backends.segmenter, backends.video_generator, _FreezeTracker(backends.tracker, False),
+                      options=PlannerOptions())
+    try:
+        fallback = planner.plan(scene.observe("front"), scene.task)
+        truth = scene.ground_truth_motion(fallback.video.num_frames - 1)
+    finally:
+        scene.close()
+    assert fallback.diagnostics["frames_planned"] == fallback.video.num_frames - 1
+    assert any("mask centroid" in n for n in fallback.diagnostics["notes"])
+    travel = np.linalg.norm(truth[-1][:3, 3])
+    error = np.linalg.norm(fallback.part_poses[-1][:3, 3] - truth[-1][:3, 3])
+    assert travel > 0.1 and error < 0.1 * travel, f"{1000 * error:.1f} mm off a {1000 * travel:.0f} mm slide"

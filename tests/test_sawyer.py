@@ -48,7 +48,7 @@ def test_mocap_bounds_of_a_bound_scene_limit_reach(registry, sawyer):
         sawyer.bind_scene(scene)
         low_pose = scene.hand_pose()
         low_pose[2, 3] = 0.01  # below Meta-World's mocap floor
-        with pytest.raises(UnreachableError, match="mocap bounds"):
+        with pytest.raises(UnreachableError, match="mocap box"):
             sawyer.solve_ik(low_pose)
     finally:
         sawyer.bind_scene(None)

@@ -93,8 +93,8 @@ class SawyerEmbodiment(Embodiment):
             low, high = bounds
             p = pose[:3, 3]
             if np.any(p < low - 1e-6) or np.any(p > high + 1e-6):
-                raise UnreachableError(f"Sawyer hand target {np.round(p, 3).tolist()} is outside Meta-World's mocap "
-                                       f"bounds {np.round(low, 3).tolist()} .. {np.round(high, 3).tolist()}")
+                raise UnreachableError(f"Sawyer hand target {np.round(p, 3).tolist()} is outside the scene's mocap "
+                                       f"box {np.round(low, 3).tolist()} .. {np.round(high, 3).tolist()}")
         p: SawyerParams = self.params
         # a warm start (the previous waypoint's solution) converges when the pose is reachable: no random restarts
         restarts = p.ik_restarts if initial is None else 0
@@ -133,17 +133,34 @@ class _Run:
         self.success = False
         self.gripper = -1.0
         self.lag_steps = 0
+        self.last_hand: np.ndarray | None = None
+        self.target: np.ndarray | None = None
+        self.lead = np.zeros(3)
 
     # one env step --------------------------------------------------------------------------------------------------
     def _step(self, pose: np.ndarray) -> bool:
-        """Command the hand pose for one env step; False when the episode should stop (success or budget)."""
+        """Command the hand pose for one env step; False when the episode should stop (success or budget).
+
+        The hand hangs on the mocap target by a soft weld, so under gravity, a held part's weight or a stretched arm
+        it settles centimetres short of the target. The mocap is therefore led by an integral of the hand's position
+        error (capped at ``weld_lead_max_m``), as Meta-World's own experts do by commanding deltas from the hand."""
         if self.steps >= self.budget or self.scene.done:
             return False
-        self.success = self.scene.step_mocap(pose[:3, 3], _quat_wxyz(pose[:3, :3]), self.gripper) or self.success
+        if self.p.weld_gain > 0:
+            error = pose[:3, 3] - self.scene.hand_pose()[:3, 3]
+            lead = self.lead + self.p.weld_gain * error
+            norm = float(np.linalg.norm(lead))
+            self.lead = lead if norm <= self.p.weld_lead_max_m else lead * (self.p.weld_lead_max_m / norm)
+        self.target = pose
+        self.success = self.scene.step_mocap(pose[:3, 3] + self.lead, _quat_wxyz(pose[:3, :3]),
+                                             self.gripper) or self.success
         self.steps += 1
         return not self.success
 
     def _current_command(self) -> np.ndarray:
+        """The hand pose last commanded (without the weld lead), or the mocap's pose before the first step."""
+        if self.target is not None:
+            return self.target.copy()
         pos, quat = self.scene.mocap_pose()
         return _pose_from_mocap(np.asarray(pos), np.asarray(quat))
 
@@ -158,8 +175,14 @@ class _Run:
         return None
 
     def _stalled(self, command: np.ndarray) -> bool:
-        lag = float(np.linalg.norm(self.scene.hand_pose()[:3, 3] - command[:3, 3]))
-        self.lag_steps = self.lag_steps + 1 if lag > self.p.stall_distance_m else 0
+        """The hand lags the command by ``stall_distance_m`` and has stopped closing in on it for ``stall_steps``
+        steps. A hand that lags while it still moves (the mocap weld is soft; a held part weighs on it) is not."""
+        hand = self.scene.hand_pose()[:3, 3]
+        lag = float(np.linalg.norm(hand - command[:3, 3]))
+        moved = np.inf if self.last_hand is None else float(np.linalg.norm(hand - self.last_hand))
+        self.last_hand = hand
+        stuck = lag > self.p.stall_distance_m and moved < self.p.stall_speed_m
+        self.lag_steps = self.lag_steps + 1 if stuck else 0
         return self.lag_steps >= self.p.stall_steps
 
     def _hold(self, steps: int, pose: np.ndarray | None = None) -> str | None:
@@ -226,7 +249,7 @@ class _Run:
         # follow the part's motion along screw segments
         self.lag_steps = 0
         for pose in hand_traj[1:]:
-            if reason := self._move(pose, self.p.move_step_m, check_stall=True):
+            if reason := self._move(pose, self.p.follow_step_m, check_stall=True):
                 return reason
         if len(hand_traj) > 1 and (reason := self._lead(hand_traj, contact)):
             return reason
@@ -251,7 +274,7 @@ class _Run:
                 self.e.solve_ik(pose)
             except UnreachableError:
                 return None
-            if reason := self._move(pose, self.p.move_step_m, check_stall=True):
+            if reason := self._move(pose, self.p.follow_step_m, check_stall=True):
                 return reason
         return None
 

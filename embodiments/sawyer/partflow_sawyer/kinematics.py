@@ -67,6 +67,10 @@ class SawyerKinematics:
         dr = Rotation.from_matrix(target[:3, :3] @ current[:3, :3].T).as_rotvec()
         return np.concatenate([dp, dr]), float(np.linalg.norm(dp)), float(np.rad2deg(np.linalg.norm(dr)))
 
+    @staticmethod
+    def _step(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
+        return jac.T @ np.linalg.solve(jac @ jac.T + damping**2 * np.eye(6), err)
+
     def inverse(self, target: np.ndarray, initial: np.ndarray | None = None, *, tol_m: float = 0.002,
                 tol_deg: float = 1.0, max_iterations: int = 100, restarts: int = 4, damping: float = 0.02,
                 seed: int = 0, accept_m: float = 0.0, accept_deg: float = 0.0) -> np.ndarray:
@@ -83,22 +87,38 @@ class SawyerKinematics:
         best = (np.inf, np.inf, None)
         for q0 in starts:
             q = q0.copy()
+            start_best, stale, lam = np.inf, 0, damping
             for _ in range(max_iterations):
                 self.data.qpos[self.qpos_adr] = q
                 mujoco.mj_kinematics(self.model, self.data)
                 err, dp, dr = self._error(target)
                 if dp < tol_m and dr < tol_deg:
                     return q
+                if dp + dr / 100 < best[0] + best[1] / 100:
+                    best = (dp, dr, q.copy())
+                # a start that stops improving is a local minimum (or the edge of reach): the next start is cheaper
+                cost = dp + dr / 100
+                improved = cost < 0.99 * start_best
+                stale = 0 if improved else stale + 1
+                # Levenberg-Marquardt style: less damping while the error falls (fast near the goal), more when not
+                lam = max(0.1 * damping, 0.5 * lam) if improved else min(10 * damping, 2 * lam)
+                start_best = min(start_best, cost)
+                if stale >= 15:
+                    break
                 mujoco.mj_comPos(self.model, self.data)
                 mujoco.mj_jacBody(self.model, self.data, self._jacp, self._jacr, self.hand)
                 jac = np.vstack([self._jacp[:, self.dof_adr], self._jacr[:, self.dof_adr]])
-                dq = jac.T @ np.linalg.solve(jac @ jac.T + damping**2 * np.eye(6), err)
+                dq = self._step(jac, err, lam)
+                # a joint at its limit that the step pushes further is frozen and the step is solved on the others:
+                # clipping it instead stalls the whole arm against the limit
+                blocked = ((q <= self.lower + 1e-6) & (dq < 0)) | ((q >= self.upper - 1e-6) & (dq > 0))
+                if blocked.any() and not blocked.all():
+                    dq = np.zeros_like(dq)
+                    dq[~blocked] = self._step(jac[:, ~blocked], err, lam)
                 step = np.linalg.norm(dq)
-                if step > 0.5:
-                    dq *= 0.5 / step
+                if step > 0.3:
+                    dq *= 0.3 / step
                 q = np.clip(q + dq, self.lower, self.upper)
-            if dp + dr / 100 < best[0] + best[1] / 100:
-                best = (dp, dr, q)
         if best[2] is not None and best[0] <= accept_m and best[1] <= accept_deg:
             return best[2]  # the closest configuration, within what the caller accepts as "reaches"
         raise UnreachableError(

@@ -62,7 +62,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -163,12 +163,16 @@ class AntipodalGraspDetector(GraspDetector):
 
     def detect(self, part_points: np.ndarray, scene_points: np.ndarray, gripper: GripperModel,
                part_motion: np.ndarray | None = None, *,
-               viewpoint: tuple[float, float, float] | np.ndarray | None = None) -> list[Grasp]:
+               viewpoint: tuple[float, float, float] | np.ndarray | None = None,
+               body_points: np.ndarray | None = None) -> list[Grasp]:
         """Grasps (or one push contact) best first, as world poses of the canonical gripper frame.
 
         ``part_points``/``scene_points`` are world-frame (M, 3) clouds (the scene may include the part);
         ``part_motion`` the part's displacements from frame 0 (N+1, 4, 4); ``viewpoint`` (optional, else
-        ``params.viewpoint``) the camera position, used to orient normals of single-view clouds.
+        ``params.viewpoint``) the camera position, used to orient normals of single-view clouds; ``body_points``
+        (optional) the whole rigid body the part belongs to (a wrench whose handle is the part): when the motion
+        lifts it, grasps near the body's centroid (its centre of mass, for a uniform body) are preferred, so that it
+        does not turn out of the fingers under its own weight.
         Raises :class:`InputError` for empty/non-finite/misshaped inputs and :class:`PlanningError` when no
         collision-free grasp or contact exists.
         """
@@ -206,7 +210,10 @@ class AntipodalGraspDetector(GraspDetector):
             diag["mode"] = "push"
             grasps = [self._contact(surface, summary.direction, collider, geometry)]
         else:
-            grasps, stats = self._grasps(part, surface, geometry, collider)
+            balance = self._balance_point(part, body_points, motion)
+            if balance is not None:
+                diag["balance_point"] = balance.round(4).tolist()
+            grasps, stats = self._grasps(part, surface, geometry, collider, balance)
             diag.update(stats)
             if not grasps:  # sparse single views of small parts defeat pair sampling: grasp through the centre
                 grasps = self._centre_grasps(part, geometry, collider)
@@ -379,8 +386,22 @@ class AntipodalGraspDetector(GraspDetector):
         y = np.cross(z, x)
         return np.stack([x, y, z], axis=-1)
 
+    def _balance_point(self, part: np.ndarray, body_points: np.ndarray | None,
+                       motion: np.ndarray | None) -> np.ndarray | None:
+        """The part point nearest the body's centroid when the predicted motion lifts the body by more than
+        ``lift_height`` (None otherwise: a hinged or pushed part hangs on its joint, not in the fingers)."""
+        p: AntipodalParams = self.params
+        if body_points is None or motion is None or p.lift_height <= 0:
+            return None
+        body = check_cloud("body_points", body_points)
+        centroid = np.median(body, axis=0)
+        rise = (np.einsum("nij,j->ni", motion[:, :3, :3], centroid) + motion[:, :3, 3])[:, 2] - centroid[2]
+        if rise.max() < p.lift_height:
+            return None
+        return part[int(np.argmin(np.linalg.norm(part - centroid, axis=1)))]
+
     def _grasps(self, part: np.ndarray, surface: Surface, geometry: GripperGeometry,
-                collider: VoxelCollider) -> tuple[list[Grasp], dict[str, int]]:
+                collider: VoxelCollider, balance: np.ndarray | None = None) -> tuple[list[Grasp], dict[str, int]]:
         p: AntipodalParams = self.params
         gap_lo, gap_hi = geometry.gap(geometry.max_width)
         gap0, gap_mid = gap_hi - gap_lo, 0.5 * (gap_lo + gap_hi)
@@ -393,7 +414,9 @@ class AntipodalGraspDetector(GraspDetector):
         if len(axes) == 0:
             return [], stats
         frames = self._frames(axes, surface.mean_normal)
-        cands = self._score(surface, shape, frames, centres, depths, geometry, gap0)
+        # the part-centre term pulls toward the balance point of a lifted body instead of the part's own centre
+        scored_shape = shape if balance is None else replace(shape, centre=np.asarray(balance, dtype=np.float64))
+        cands = self._score(surface, scored_shape, frames, centres, depths, geometry, gap0)
         stats["sampled"] = frames.shape[0] * frames.shape[1] * len(depths)
         stats["fitting"] = len(cands.score)
 

@@ -75,7 +75,7 @@ class AntipodalParams:
     """The part fills the finger pads evenly (not at their edge)."""
     weight_points: float = 0.15
     """There are points between the fingers (saturates at a surface over half the pad)."""
-    weight_approach: float = 0.1
+    weight_approach: float = 0.5
     """The approach follows ``approach_direction``."""
     weight_visible_side: float = 0.15
     """The approach comes from the side the part was seen from (against its mean outward normal)."""
@@ -85,6 +85,9 @@ class AntipodalParams:
     """For elongated parts, the fingers close across the long (PCA) axis, pads along it."""
     weight_contact_depth: float = 0.15
     """The contacts sit deep in the finger pads, not at the tips."""
+    lift_height: float = 0.03
+    """When the predicted motion raises the part's body by more than this (m) and the body's cloud is given, the
+    part-centre term measures from the part point nearest the body's centroid (0 turns this off)."""
     approach_direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
     """Preferred approach in the world frame (default: straight down, world z up)."""
 

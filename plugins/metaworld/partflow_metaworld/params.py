@@ -12,6 +12,8 @@ MAX_PATH_LENGTH = 500
 
 MAX_IMAGE_SIZE = 4096
 
+MOCAP_BOXES = ("task", "above-table")
+
 
 @dataclass
 class MetaWorldParams:
@@ -27,8 +29,13 @@ class MetaWorldParams:
     """Cameras a scene offers, first one is the default; any of corner, corner2, corner3, corner4."""
     max_depth: float = 10.0
     """Depth beyond this many metres (and background without a geom) is reported as 0 (no measurement)."""
-    clip_mocap: bool = True
-    """Clip mocap targets of ``step_mocap`` to the task's mocap box, as ``env.step`` does."""
+    mocap_box: str = "above-table"
+    """The box :meth:`step_mocap` clips hand targets to (and :attr:`mocap_bounds` reports): ``"task"`` is the
+    task's own mocap box, the one ``env.step`` clips its 1 cm deltas to (y >= 0.40 on most tasks, which leaves door
+    handles swung toward the robot and the near side of parts out of reach); ``"above-table"`` keeps only its floor
+    (z), so that the arm's kinematics, checked by the embodiment's IK, bound the hand, as they would for a driver
+    that commands the joints. partflow drives the hand in full SE(3) by writing the mocap target, which ``env.step``
+    does not allow either."""
     motion_threshold_m: float = 0.003
     """Oracle future: the tracked part counts as moving once it is this far from its start position..."""
     motion_threshold_deg: float = 1.0
@@ -53,8 +60,8 @@ class MetaWorldParams:
             raise ValueError(f"cameras must not repeat a name, got {list(self.cameras)}")
         if not (self.max_depth > 0 and self.max_depth < float("inf")):
             raise ValueError(f"max_depth must be a positive finite number of metres, got {self.max_depth!r}")
-        if not isinstance(self.clip_mocap, bool):
-            raise ValueError(f"clip_mocap must be true or false, got {self.clip_mocap!r}")
+        if self.mocap_box not in MOCAP_BOXES:
+            raise ValueError(f"mocap_box must be one of {list(MOCAP_BOXES)}, got {self.mocap_box!r}")
         if not self.motion_threshold_m >= 0:
             raise ValueError(f"motion_threshold_m must be >= 0 metres, got {self.motion_threshold_m!r}")
         if not self.motion_threshold_deg >= 0:

@@ -285,8 +285,13 @@ class MetaWorldScene(Scene):
 
     @property
     def mocap_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The (low, high) box of mocap positions Meta-World allows; :meth:`step_mocap` clips to it by default."""
-        return np.array(self._env.mocap_low, dtype=np.float64), np.array(self._env.mocap_high, dtype=np.float64)
+        """The (low, high) box of hand (mocap) positions :meth:`step_mocap` clips to: the task's own box, or only its
+        floor (``mocap_box``; unbounded sides are +-inf)."""
+        low = np.array(self._env.mocap_low, dtype=np.float64)
+        high = np.array(self._env.mocap_high, dtype=np.float64)
+        if self.params.mocap_box == "above-table":
+            low[:2], high[:] = -np.inf, np.inf
+        return low, high
 
     @property
     def tracked_body(self) -> str:
@@ -373,7 +378,7 @@ class MetaWorldScene(Scene):
         This is exactly Meta-World's ``env.step`` (the gripper is driven as ``action[-1]``: +1 closes, -1 opens;
         the step counts toward :attr:`max_steps`; the info dict lands in :attr:`last_info`) except that the mocap target
         is the given absolute pose instead of a clipped 1 cm delta with the orientation forced to ``[1, 0, 1, 0]``.
-        ``pos`` is clipped to :attr:`mocap_bounds` when ``clip_mocap`` is on; ``quat`` is ``(w, x, y, z)`` (normalised
+        ``pos`` is clipped to :attr:`mocap_bounds` (see ``mocap_box``); ``quat`` is ``(w, x, y, z)`` (normalised
         here; None keeps the current orientation). Returns Meta-World's success flag after the step.
         """
         self._check_open()
@@ -394,9 +399,8 @@ class MetaWorldScene(Scene):
         if self.done:
             raise PlanningError(f"the episode is over: {self.steps_taken} of {self.max_steps} env steps taken; "
                                 "reset() the scene before stepping again")
-        if self.params.clip_mocap:
-            low, high = self.mocap_bounds
-            pos = np.clip(pos, low, high)
+        low, high = self.mocap_bounds
+        pos = np.clip(pos, low, high)
         env = self._env
         data = env.data
 
