@@ -38,6 +38,8 @@ class PlannerOptions:
     rotation_evidence_m: float = 0.001
     """A fitted rotation must lower the inlier RMSE by this much over a pure translation to be kept (see
     :class:`~partflow.geometry.rigid.RigidFitOptions`); 0 keeps every fitted rotation."""
+    rotation_evidence_fraction: float = 0.4
+    """...and by this fraction of the translation-only RMSE (see :class:`~partflow.geometry.rigid.RigidFitOptions`)."""
     fit_reference: Literal["previous", "first"] = "previous"
     """'previous': fit T_n on frame n-1 -> n (the paper); 'first': fit frame 0 -> n and derive T_n (less drift)."""
     min_plan_frames: int = 4
@@ -230,7 +232,15 @@ class Planner:
                     tried, key=lambda t: sum(q is not None for q in t[3]))
             if grasp is not None and not np.allclose(grasp.pose, initial):  # a symmetric variant was chosen
                 grasp = Grasp(initial, grasp.width, grasp.score, grasp.kind, grasp.source)
-            if unreachable:
+            reach = int(sum(q is not None for q in flange))
+            if unreachable and reach > opts.min_plan_frames:
+                # the arm follows the part part of the way: the plan stops at its last reachable waypoint (the closed
+                # loop replans from there), and says so
+                notes.append(f"waypoints {reach}-{len(trajectory) - 1} of the best of {len(tried)} grasps leave the "
+                             f"embodiment's reach ({unreachable[0][1]}); the plan stops at waypoint {reach - 1}")
+                trajectory, part_poses, flange = trajectory[:reach], part_poses[:reach], flange[:reach]
+                steps = steps[:reach - 1]
+            elif unreachable:
                 warnings.append(f"the trajectory of each of the {len(tried)} best grasps leaves the embodiment's reach "
                                 f"(best: waypoint {unreachable[0][0]} of {len(trajectory)}: {unreachable[0][1]})")
 
@@ -265,7 +275,8 @@ class Planner:
                     warnings: list[str], notes: list[str]) -> tuple[list[RigidFit], list[np.ndarray]]:
         opts = self.options
         rigid = RigidFitOptions(inlier_threshold_m=opts.inlier_threshold_m, seed=opts.seed,
-                                rotation_evidence_m=opts.rotation_evidence_m)
+                                rotation_evidence_m=opts.rotation_evidence_m,
+                                rotation_evidence_fraction=opts.rotation_evidence_fraction)
         fits: list[RigidFit] = []
         steps: list[np.ndarray] = []
         previous_disp = np.eye(4)

@@ -28,6 +28,10 @@ class RigidFitOptions:
     """When > 0, a rotation is kept only if it explains the data: the translation-only fit's inlier RMSE must exceed
     the rigid fit's by at least this much, else the motion is taken as a pure translation. Small or flat parts (a
     button top) otherwise turn lifting noise into rotations that the composition P_n = T_n P_{n-1} accumulates."""
+    rotation_evidence_fraction: float = 0.0
+    """...and by at least this fraction of the translation-only RMSE: three more parameters always explain some of
+    the noise of a few dozen points lifted through depth (15-30% of a few mm on a thin button stem), while a real
+    rotation of the part explains most of the translation-only residual."""
 
     def __post_init__(self) -> None:
         if self.inlier_threshold_m <= 0:
@@ -129,12 +133,23 @@ def fit_rigid(src: np.ndarray, dst: np.ndarray, options: RigidFitOptions | None 
     inliers = r < thr
     rmse = float(np.sqrt(np.mean(r[inliers] ** 2))) if inliers.any() else float("inf")
     if opts.rotation_evidence_m > 0 and inliers.sum() >= 3:
+        # the best pure translation: the median shift of the rigid inliers, refined on its own inliers
         shift = np.median(dst[inliers] - src[inliers], axis=0)
+        for _ in range(3):
+            r_t = residuals(make_transform(np.eye(3), shift), src, dst)
+            in_t = r_t < thr
+            if not in_t.any():
+                break
+            shift = np.median(dst[in_t] - src[in_t], axis=0)
         translation = make_transform(np.eye(3), shift)
         r_t = residuals(translation, src, dst)
         in_t = r_t < thr
         rmse_t = float(np.sqrt(np.mean(r_t[in_t] ** 2))) if in_t.any() else float("inf")
-        if rmse_t - rmse < opts.rotation_evidence_m and in_t.sum() >= 0.9 * inliers.sum():
+        # compared on one footing: the truncated RMSE over all points (an outlier costs the threshold)
+        cost_t = float(np.sqrt(np.mean(np.minimum(r_t, thr) ** 2)))
+        cost = float(np.sqrt(np.mean(np.minimum(r, thr) ** 2)))
+        needed = max(opts.rotation_evidence_m, opts.rotation_evidence_fraction * cost_t)
+        if cost_t - cost < needed:
             return RigidFit(transform=translation, num_points=m, num_inliers=int(in_t.sum()), rmse=rmse_t)
     return RigidFit(transform=t, num_points=m, num_inliers=int(inliers.sum()), rmse=rmse)
 

@@ -40,7 +40,7 @@ class SawyerParams:
     weld_gain: float = 0.2
     """Per step, this fraction of the hand's position error is added to the mocap's lead over the commanded pose
     (an integral controller on the soft mocap weld; 0 commands the pose itself)."""
-    weld_lead_max_m: float = 0.05
+    weld_lead_max_m: float = 0.1
     stall_distance_m: float = 0.04
     stall_speed_m: float = 0.002
     stall_steps: int = 25

@@ -206,7 +206,7 @@ class AntipodalGraspDetector(GraspDetector):
         if summary is not None:
             diag["motion"] = {"travel_m": summary.travel, "max_rotation_deg": summary.max_rotation_deg,
                               "lateral_m": summary.lateral}
-        if is_push(summary, surface.normals, p):
+        if is_push(summary, surface.normals, p, surface.points, scene):
             diag["mode"] = "push"
             grasps = [self._contact(surface, summary.direction, collider, geometry)]
         else:
@@ -388,8 +388,9 @@ class AntipodalGraspDetector(GraspDetector):
 
     def _balance_point(self, part: np.ndarray, body_points: np.ndarray | None,
                        motion: np.ndarray | None) -> np.ndarray | None:
-        """The part point nearest the body's centroid when the predicted motion lifts the body by more than
-        ``lift_height`` (None otherwise: a hinged or pushed part hangs on its joint, not in the fingers)."""
+        """The point ``balance_blend`` of the way from the part's centre to the part point nearest the body's
+        centroid, when the predicted motion lifts the body by more than ``lift_height`` (None otherwise: a hinged or
+        pushed part hangs on its joint, not in the fingers)."""
         p: AntipodalParams = self.params
         if body_points is None or motion is None or p.lift_height <= 0:
             return None
@@ -398,7 +399,10 @@ class AntipodalGraspDetector(GraspDetector):
         rise = (np.einsum("nij,j->ni", motion[:, :3, :3], centroid) + motion[:, :3, 3])[:, 2] - centroid[2]
         if rise.max() < p.lift_height:
             return None
-        return part[int(np.argmin(np.linalg.norm(part - centroid, axis=1)))]
+        nearest = part[int(np.argmin(np.linalg.norm(part - centroid, axis=1)))]
+        # halfway: the part's end nearest a heavy head (a hammer's) is where the fingers would meet the head
+        centre = _shape(part).centre
+        return centre + p.balance_blend * (nearest - centre)
 
     def _grasps(self, part: np.ndarray, surface: Surface, geometry: GripperGeometry,
                 collider: VoxelCollider, balance: np.ndarray | None = None) -> tuple[list[Grasp], dict[str, int]]:

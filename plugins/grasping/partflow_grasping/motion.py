@@ -7,10 +7,13 @@ displacements ``part_motion`` (N+1, 4, 4, from frame 0)
 2. rotate it by at most ``push_max_rotation_deg`` in every frame,
 3. along a nearly straight stroke (sideways deviation <= ``push_max_lateral`` x travel, at least 3 mm allowed), and
 4. go *into* the part's visible surface: at least ``push_min_face_fraction`` of the part's points lie on faces whose
-   outward normal is within ``push_face_angle_deg`` of the reversed stroke direction.
+   outward normal is within ``push_face_angle_deg`` of the reversed stroke direction; or, where the camera does not
+   see that face, go *into the scene*: at least ``push_sweep_fraction`` of the part's points, swept along the stroke,
+   pass within ``push_sweep_radius`` of scene points that are not the part (a button sinking into its housing, seen
+   from behind).
 
-A button pressed or a handle pushed down passes all four; a lifted object fails 4 (its visible top faces the motion),
-an opened door fails 2, a drawer pulled out fails 4.
+A button pressed or a handle pushed down passes all four; a lifted object fails 4 (its visible top faces the motion and
+nothing is above it), an opened door fails 2, a drawer pulled out fails 4.
 """
 
 from __future__ import annotations
@@ -60,8 +63,10 @@ def facing_fraction(normals: np.ndarray, direction: np.ndarray, angle_deg: float
     return normals @ -direction >= np.cos(np.radians(angle_deg))
 
 
-def is_push(summary: MotionSummary | None, normals: np.ndarray, params: AntipodalParams) -> bool:
-    """The push rule of this module's docstring, on the part's outward ``normals``."""
+def is_push(summary: MotionSummary | None, normals: np.ndarray, params: AntipodalParams,
+            points: np.ndarray | None = None, scene: np.ndarray | None = None) -> bool:
+    """The push rule of this module's docstring, on the part's outward ``normals`` (and, for rule 4's second half,
+    its ``points`` and the ``scene`` cloud)."""
     if summary is None or summary.direction is None:
         return False
     if not params.push_min_travel <= summary.travel <= params.push_max_travel:
@@ -71,7 +76,27 @@ def is_push(summary: MotionSummary | None, normals: np.ndarray, params: Antipoda
     if summary.lateral > max(0.003, params.push_max_lateral * summary.travel):
         return False
     face = facing_fraction(normals, summary.direction, params.push_face_angle_deg)
-    return bool(face.mean() >= params.push_min_face_fraction)
+    if face.mean() >= params.push_min_face_fraction:
+        return True
+    if points is None or scene is None or params.push_sweep_fraction <= 0:
+        return False
+    return sweep_fraction(points, scene, summary.direction, summary.travel, params.push_sweep_radius,
+                          params.collision_voxel_size) >= params.push_sweep_fraction
+
+
+def sweep_fraction(points: np.ndarray, scene: np.ndarray, direction: np.ndarray, travel: float, radius: float,
+                   own_radius: float) -> float:
+    """Fraction of ``points`` that, moved along ``direction`` by up to ``travel``, come within ``radius`` of a scene
+    point farther than ``own_radius`` from every part point (the part's own surface does not count)."""
+    own = cKDTree(points)
+    others = scene[~np.isfinite(own.query(scene, distance_upper_bound=own_radius)[0])]
+    if len(others) == 0:
+        return 0.0
+    tree = cKDTree(others)
+    hit = np.zeros(len(points), dtype=bool)
+    for t in np.arange(radius, travel + 1e-9, radius):
+        hit |= np.isfinite(tree.query(points + t * direction, distance_upper_bound=radius)[0])
+    return float(hit.mean())
 
 
 def contact_frame(points: np.ndarray, normals: np.ndarray, direction: np.ndarray, *, face_angle_deg: float,

@@ -75,7 +75,7 @@ class AntipodalParams:
     """The part fills the finger pads evenly (not at their edge)."""
     weight_points: float = 0.15
     """There are points between the fingers (saturates at a surface over half the pad)."""
-    weight_approach: float = 0.5
+    weight_approach: float = 0.3
     """The approach follows ``approach_direction``."""
     weight_visible_side: float = 0.15
     """The approach comes from the side the part was seen from (against its mean outward normal)."""
@@ -87,7 +87,9 @@ class AntipodalParams:
     """The contacts sit deep in the finger pads, not at the tips."""
     lift_height: float = 0.03
     """When the predicted motion raises the part's body by more than this (m) and the body's cloud is given, the
-    part-centre term measures from the part point nearest the body's centroid (0 turns this off)."""
+    part-centre term measures from a balance point toward the body's centroid (0 turns this off)."""
+    balance_blend: float = 0.5
+    """Where the balance point lies from the part's centre (0) to the part point nearest the body's centroid (1)."""
     approach_direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
     """Preferred approach in the world frame (default: straight down, world z up)."""
 
@@ -114,11 +116,17 @@ class AntipodalParams:
     push_face_angle_deg: float = 35.0
     """A point is on the pushed face when its outward normal is within this angle of the reversed push direction."""
     push_min_face_fraction: float = 0.15
-    """A push needs at least this fraction of the part's points on a face the motion goes into."""
+    """A push needs at least this fraction of the part's points on a face the motion goes into..."""
+    push_sweep_fraction: float = 0.1
+    """...or this fraction of its points to run into other scene points when swept along the stroke (0: off)."""
+    push_sweep_radius: float = 0.01
+    """How near a swept part point must pass a scene point to count as running into it (m)."""
     flat_thickness: float = 0.008
     """A part thinner than this along its thinnest axis counts as flat: with no feasible grasp it is pushed instead."""
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.balance_blend <= 1.0:
+            raise ValueError(f"balance_blend must be in [0, 1], got {self.balance_blend!r}")
         for name in ("num_samples", "num_approaches", "max_neighbors", "max_grasps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
