@@ -143,6 +143,37 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from partflow.errors import ConfigError
+
+    try:
+        from partflow_videomodel.train import train
+        from partflow_videomodel.trainconfig import dump_train_config, load_train_config
+    except ImportError as exc:
+        raise ConfigError(f"partflow train needs the partflow-videomodel plugin ({exc}); install it with "
+                          f"pip install -e plugins/videomodel") from exc
+    from partflow.config import atomic_write_text
+
+    config = load_train_config(args.config, args.set, args.steps)
+    out = Path(args.out)
+    t = config.train
+    try:
+        result = train(config.model, Path(args.data), out, t.steps, batch_size=t.batch_size, lr=t.lr, ema=t.ema,
+                       checkpoint_every=t.checkpoint_every, device=t.device, progress=not args.no_progress,
+                       crop_margin=t.crop_margin)
+    except ValueError as exc:
+        if isinstance(exc, PartflowError):
+            raise
+        raise ConfigError(str(exc)) from exc
+    atomic_write_text(out / "train_config.toml", f"# resolved from {args.config}\n" + dump_train_config(config))
+    resumed = f", resumed at step {result.resumed_from}" if result.resumed_from else ""
+    loss = f"{result.loss_history[-1]:.4f}" if result.loss_history else "n/a"
+    print(f"trained {result.config.objective} for {result.steps} steps{resumed} on {result.device} "
+          f"({result.wall_time_s:.1f} s); last loss {loss}. Outputs: {out}/model.safetensors, config.json, loss.png, "
+          f"train_log.json, checkpoint.pt")
+    return 0
+
+
 def cmd_benchmarks(args: argparse.Namespace) -> int:
     from partflow.benchmarks import write_benchmarks
 
@@ -208,6 +239,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("train", help="train the learned video model on recorded clips (resumable)",
+                       description="Train the part-centred video model (plugins/videomodel) on the clips `partflow "
+                                   "record` wrote to --data. The TOML config has [video_generator] name = \"regression\" "
+                                   "or \"diffusion\", optional [model] and [train] tables (documented in "
+                                   "plugins/videomodel/partflow_videomodel/trainconfig.py; examples in "
+                                   "plugins/videomodel/configs/). Writes DIR/model.safetensors (EMA weights), "
+                                   "DIR/config.json, DIR/loss.png, DIR/train_log.json, DIR/train_config.toml and a "
+                                   "training checkpoint DIR/checkpoint.pt; running it again on the same DIR resumes.")
+    p.add_argument("--config", required=True, help="TOML training config")
+    p.add_argument("--data", required=True, help="dataset folder written by partflow record")
+    p.add_argument("--out", required=True, help="output directory (the trained model)")
+    p.add_argument("--steps", type=int, default=None, help="total training steps (overrides train.steps)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value (repeatable): model.size=32, train.lr=1e-3, or a bare key, size=32")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("benchmarks", help="regenerate BENCHMARKS.md from results/*/results.json",
                        description="Regenerate BENCHMARKS.md from the results.json files that partflow eval wrote.")

@@ -1,0 +1,236 @@
+"""The learned video generators ``regression`` and ``diffusion``: a model trained by ``partflow train``, run on one
+observation.
+
+``generate(observation, task, mask)``:
+
+1. the task sentence names a task the model was trained on (``config.json``'s ``tasks``, name -> sentence; the task
+   name itself is accepted too; a sentence shared by two tasks is settled by the bound scene's ``task_name``);
+2. the crop side of that task x ``observation.camera`` (measured on the training clips) gives a square box centred on
+   the frame-0 part ``mask.mask``, cropped and resized exactly as in training (:func:`~partflow_videomodel.data.encode_frames`);
+3. the network (EMA weights, ``torch.inference_mode``) predicts the future frames in network channels, decoded with the
+   frame-0 codec (depth relative to the part's median depth);
+4. the crops are pasted back into the full frame (:func:`~partflow_videomodel.views.paste`): outside the box the future
+   equals frame 0. Inside it, a pixel whose predicted depth saturates the depth channel (beyond ``depth_scale`` of the
+   part) where frame 0's does too, on the same side, keeps frame 0's depth (the far background), instead of the
+   codec's "no measurement".
+
+The video has frame 0 (the observation itself, mask = the given part mask) and the model's ``frames`` future frames,
+full-frame intrinsics and pose, predicted per-frame part masks, ``oracle=False``. The checkpoint is loaded once, when
+the backend is built (a missing, corrupt or mismatched one is a
+:class:`~partflow_videomodel.checkpoint.CheckpointError` naming the file), and shared between backends of the same
+folder and device.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from partflow.errors import ConfigError, InputError
+from partflow.interfaces import VideoGenerator
+from partflow.types import Observation, PartMask, RGBDVideo
+from partflow_videomodel.checkpoint import CONFIG_FILE, WEIGHTS_FILE, CheckpointError, load_trained
+from partflow_videomodel.config import ModelConfig
+from partflow_videomodel.data import encode_frames
+from partflow_videomodel.normalize import DEPTH_CHANNEL
+from partflow_videomodel.objectives import make_objective
+from partflow_videomodel.params import DiffusionGeneratorParams, RegressionGeneratorParams
+from partflow_videomodel.views import paste
+
+
+@dataclass
+class TrainedModel:
+    """A loaded model folder: the network (EMA weights, eval mode), its config and what training measured."""
+
+    path: Path
+    model: torch.nn.Module
+    config: ModelConfig
+    device: torch.device
+    sentences: dict[str, str]
+    crop_sides: dict[str, dict[str, int]]
+    image_sizes: dict[str, dict[str, list[int]]] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def task_name(self, task: str, scene_task_name: str | None = None) -> str:
+        """The model's task name for the sentence (or name) ``task``; ConfigError listing the known ones otherwise."""
+        names = list(self.config.task_names)
+        matches = [n for n in names if self.sentences.get(n) == task]
+        if len(matches) == 1:
+            return matches[0]
+        if len(matches) > 1:
+            if scene_task_name in matches:
+                return scene_task_name
+            raise ConfigError(f"task sentence {task!r} is shared by the model's tasks {', '.join(matches)}; bind the "
+                              f"scene (its task_name settles it) or pass the task name")
+        if task in names:
+            return task
+        known = "; ".join(f"{n} ({self.sentences[n]!r})" if self.sentences.get(n) else n for n in names)
+        raise ConfigError(f"the video model {self.path} was not trained on the task {task!r}; it knows: {known}")
+
+    def crop_side(self, task_name: str, camera: str, width: int, height: int) -> int:
+        """The crop side measured in training for ``task_name`` x ``camera``, for frames of ``width x height``."""
+        sides = self.crop_sides.get(task_name, {})
+        if not camera and len(sides) == 1:
+            camera = next(iter(sides))
+        if camera not in sides:
+            raise ConfigError(f"the video model {self.path} was not trained on camera {camera!r} for task "
+                              f"{task_name!r}; it knows camera(s) {', '.join(sides) or 'none'} for that task")
+        size = self.image_sizes.get(task_name, {}).get(camera)
+        if size is not None and list(size) != [width, height]:
+            raise ConfigError(f"the video model {self.path} was trained on {size[0]}x{size[1]} frames of "
+                              f"{task_name}/{camera}; this observation is {width}x{height}")
+        return int(sides[camera])
+
+
+_CACHE: dict[tuple[Any, ...], TrainedModel] = {}
+_CACHE_LOCK = threading.Lock()
+
+
+def _device(name: str) -> torch.device:
+    if name in ("", "auto"):
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device {name!r} asked for but CUDA is not available here; use device = \"auto\" or \"cpu\"")
+    return dev
+
+
+def load_model(folder: str | Path, device: str = "auto") -> TrainedModel:
+    """The trained model in ``folder`` on ``device``, loaded once per folder, file version and device."""
+    folder = Path(folder).expanduser().resolve()
+    dev = _device(device)
+    stamp = []
+    for name in (CONFIG_FILE, WEIGHTS_FILE):
+        try:
+            st = (folder / name).stat()
+            stamp.append((st.st_mtime_ns, st.st_size))
+        except OSError:
+            stamp.append(None)
+    key = (str(folder), str(dev), tuple(stamp))
+    with _CACHE_LOCK:
+        if key in _CACHE:
+            return _CACHE[key]
+    model, config, extra = load_trained(folder, device=dev)
+    config_path = folder / CONFIG_FILE
+    sides = extra.get("crop_sides")
+    if not isinstance(sides, dict) or not sides:
+        raise CheckpointError(f"{config_path}: no crop_sides (task -> camera -> pixels); it was not written by "
+                              f"`partflow train`, which the generators need to crop as in training")
+    try:
+        sides = {str(t): {str(c): int(s) for c, s in cams.items()} for t, cams in sides.items()}
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{config_path}: crop_sides must map task -> camera -> pixels ({exc})") from exc
+    unknown = [t for t in sides if t not in config.task_names]
+    if not config.task_names or unknown:
+        raise CheckpointError(f"{config_path}: crop_sides name task(s) {', '.join(unknown) or '(any)'} that the model's "
+                              f"task_names {list(config.task_names)} lack")
+    sentences = extra.get("tasks") or {}
+    if not isinstance(sentences, dict):
+        raise CheckpointError(f"{config_path}: tasks must map task name -> sentence")
+    loaded = TrainedModel(path=folder, model=model, config=config, device=dev,
+                          sentences={str(k): str(v) for k, v in sentences.items()}, crop_sides=sides,
+                          image_sizes=extra.get("image_sizes") or {}, extra=extra)
+    with _CACHE_LOCK:
+        for old in [k for k in _CACHE if k[:2] == key[:2]]:                 # a folder retrained since: drop the old one
+            del _CACHE[old]
+        _CACHE[key] = loaded
+    return loaded
+
+
+class LearnedVideoGenerator(VideoGenerator):
+    """Common part of the learned generators (see the module); subclasses name their objective."""
+
+    objective: ClassVar[str] = ""
+    label: ClassVar[str] = ""
+
+    def __init__(self, params: Any) -> None:
+        super().__init__(params)
+        self.trained = load_model(params.checkpoint, params.device)
+        config = self.trained.config
+        if config.objective != self.objective:
+            raise CheckpointError(f"{self.trained.path / CONFIG_FILE}: the model was trained with the "
+                                  f"{config.objective!r} objective; use the video_generator '{config.objective}' "
+                                  f"for it, not '{self.objective}'")
+        if params.num_frames not in (0, config.frames):
+            raise ConfigError(f"num_frames = {params.num_frames}, but the video model {self.trained.path} makes "
+                              f"{config.frames} future frames; leave num_frames at 0 or set it to {config.frames}")
+        self._objective = make_objective(config)
+
+    @property
+    def num_frames(self) -> int:
+        """Future frames N of every generated video (it holds N + 1 with frame 0)."""
+        return self.trained.config.frames
+
+    def _sample(self, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
+        trained, config = self.trained, self.trained.config
+        if mask.mask.shape != observation.shape:
+            raise ConfigError(f"the part mask is {mask.mask.shape}, the observation {observation.shape}")
+        scene_task = getattr(self.scene, "task_name", None) if self.scene is not None else None
+        name = trained.task_name(task, scene_task if isinstance(scene_task, str) else None)
+        h, w = observation.shape
+        side = trained.crop_side(name, observation.camera, w, h)
+        depth0 = np.asarray(observation.depth, dtype=np.float32)
+        try:
+            example = encode_frames(observation.rgb[None], depth0[None], mask.mask[None], observation.intrinsics, side,
+                                    config)
+        except InputError:
+            raise
+        except ValueError as exc:
+            raise InputError(f"cannot crop the observation for the video model {trained.path}: {exc}") from exc
+        cond = example.cond[None].to(trained.device)
+        task_row = torch.tensor([config.task_index(name)], dtype=torch.long, device=trained.device)
+        with torch.inference_mode():
+            out = self._sample(cond, task_row)[0].float().cpu()                 # (5, T, S, S)
+        frames = example.codec.decode(out)
+        box = example.box
+        future_rgb = paste(frames.rgb, observation.rgb, box)
+        future_depth = paste(frames.depth.astype(np.float32), depth0, box)
+        future_mask = paste(frames.mask, mask.mask, box)
+        # beyond the depth channel's range (saturated, decoded as "no measurement"): where frame 0 saturates the same
+        # way the surface has not come into range, so it keeps frame 0's depth (the far background stays measured)
+        pred_d, cond_d = out[DEPTH_CHANNEL].numpy(), example.cond[DEPTH_CHANNEL].numpy()[None]
+        static = (np.abs(pred_d) >= 1.0) & (np.abs(cond_d) >= 1.0) & (np.sign(pred_d) == np.sign(cond_d))
+        static_full = paste(static, np.ones(observation.shape, dtype=bool), box)
+        future_depth = np.where(static_full & (future_depth == 0), depth0[None], future_depth)
+        return RGBDVideo(rgb=np.concatenate([observation.rgb[None], future_rgb]),
+                         depth=np.concatenate([depth0[None], future_depth.astype(np.float32)]),
+                         intrinsics=observation.intrinsics, world_from_camera=observation.world_from_camera,
+                         masks=np.concatenate([mask.mask[None], future_mask]), source=self.label, oracle=False)
+
+
+class RegressionVideoGenerator(LearnedVideoGenerator):
+    """A regression-trained video model: one deterministic forward pass."""
+
+    objective = "regression"
+    label = "regression (learned)"
+
+    def __init__(self, params: RegressionGeneratorParams | None = None) -> None:
+        super().__init__(params or RegressionGeneratorParams())
+
+    def _sample(self, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        return self._objective.generate(self.trained.model, cond, task)
+
+
+class DiffusionVideoGenerator(LearnedVideoGenerator):
+    """A diffusion-trained video model, sampled with ``ddim_steps`` deterministic DDIM steps from seeded noise."""
+
+    objective = "diffusion"
+    label = "diffusion (learned)"
+
+    def __init__(self, params: DiffusionGeneratorParams | None = None) -> None:
+        super().__init__(params or DiffusionGeneratorParams())
+        if params is not None and params.ddim_steps > self.trained.config.train_timesteps:
+            raise ConfigError(f"ddim_steps = {params.ddim_steps} exceeds the model's {self.trained.config.train_timesteps} "
+                              f"training timesteps")
+
+    def _sample(self, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        generator = torch.Generator(device=self.trained.device).manual_seed(self.params.seed)
+        return self._objective.generate(self.trained.model, cond, task, steps=self.params.ddim_steps, generator=generator)

@@ -1,0 +1,53 @@
+"""Parameters of the learned video generators (a light module: no torch import)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+def _check_common(checkpoint: str, num_frames: int, device: str) -> None:
+    if not isinstance(checkpoint, str) or not checkpoint:
+        raise ValueError("checkpoint must name a trained model folder (config.json + model.safetensors, as "
+                         "`partflow train --out DIR` writes it), e.g. checkpoint = \"runs/vm-regression\"")
+    if isinstance(num_frames, bool) or not isinstance(num_frames, int) or num_frames < 0:
+        raise ValueError(f"num_frames must be 0 (the model's own) or the model's number of future frames, got {num_frames!r}")
+    if not isinstance(device, str) or not (device in ("", "auto", "cpu", "cuda") or device.startswith("cuda:")):
+        raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {device!r}")
+
+
+@dataclass
+class RegressionGeneratorParams:
+    """A trained regression video model: one deterministic forward pass per video."""
+
+    checkpoint: str = ""
+    """Folder of the trained model (``partflow train --out DIR``): ``config.json`` + ``model.safetensors``."""
+    num_frames: int = 0
+    """Future frames N; 0 takes the model's (``frames`` in its config); any other value must equal it."""
+    device: str = "auto"
+    """auto (CUDA when available, else CPU), cpu, cuda or cuda:N."""
+
+    def __post_init__(self) -> None:
+        _check_common(self.checkpoint, self.num_frames, self.device)
+
+
+@dataclass
+class DiffusionGeneratorParams:
+    """A trained diffusion video model, sampled with deterministic DDIM."""
+
+    checkpoint: str = ""
+    """Folder of the trained model (``partflow train --out DIR``): ``config.json`` + ``model.safetensors``."""
+    num_frames: int = 0
+    """Future frames N; 0 takes the model's (``frames`` in its config); any other value must equal it."""
+    ddim_steps: int = 10
+    """DDIM sampling steps (1 .. the model's train_timesteps)."""
+    seed: int = 0
+    """Seed of the sampling noise (the same observation and seed give the same video)."""
+    device: str = "auto"
+    """auto (CUDA when available, else CPU), cpu, cuda or cuda:N."""
+
+    def __post_init__(self) -> None:
+        _check_common(self.checkpoint, self.num_frames, self.device)
+        if isinstance(self.ddim_steps, bool) or not isinstance(self.ddim_steps, int) or self.ddim_steps < 1:
+            raise ValueError(f"ddim_steps must be a positive integer, got {self.ddim_steps!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")

@@ -1,0 +1,16 @@
+"""Registers the learned video generators. Cheap to import: torch is imported by the backend module only."""
+
+from __future__ import annotations
+
+from partflow.hookspecs import hookimpl
+from partflow_videomodel.params import DiffusionGeneratorParams, RegressionGeneratorParams
+
+
+@hookimpl
+def partflow_register_backends(registry) -> None:
+    registry.add("video_generator", "regression", "partflow_videomodel.generators:RegressionVideoGenerator",
+                 params=RegressionGeneratorParams,
+                 description="learned: part-centred factorized U-Net trained by regression (`partflow train`), one pass")
+    registry.add("video_generator", "diffusion", "partflow_videomodel.generators:DiffusionVideoGenerator",
+                 params=DiffusionGeneratorParams,
+                 description="learned: part-centred factorized U-Net trained by diffusion (`partflow train`), DDIM")

@@ -1,0 +1,337 @@
+"""Training the video model on recorded clips, resumable: :func:`train`.
+
+What a run writes into ``out_dir``:
+
+* ``checkpoint.pt`` every ``checkpoint_every`` steps and at the end (through a temporary file and a rename, so a kill
+  never leaves half of one): the model, its EMA copy, the optimiser, the step, the random generators' states, the loss
+  history, the training arguments and a fingerprint of the data. A run started on a folder that holds one continues
+  from its step (a killed run loses at most ``checkpoint_every`` steps); the continued run draws the same batches and
+  noise as an uninterrupted one. A checkpoint that is corrupt or was written for another model, other training
+  arguments or other data is a :class:`~partflow_videomodel.checkpoint.CheckpointError` naming the file.
+* at the end: ``model.safetensors`` (the EMA weights, which inference uses) and ``config.json`` (``{"model":
+  ModelConfig, "tasks": {name: sentence}, "crop_sides": {task: {camera: side}}, "image_sizes", "data": summary,
+  "training": arguments, steps, wall time, final loss}``), ``loss.png`` and ``train_log.json``.
+
+Determinism: the weights are initialised from ``config.seed``; batches (drawn with replacement) come from a numpy
+generator and the diffusion noise and timesteps from a torch generator on the training device, both seeded with
+``config.seed`` and saved in the checkpoint. EMA: ``ema_w <- d ema_w + (1 - d) w`` after every step with ``d = min(ema,
+(1 + n) / (10 + n))`` after ``n`` updates (a warm-up, so short runs are not dominated by the initial weights).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+import os
+import pickle
+import time
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from partflow_videomodel.checkpoint import (
+    CONFIG_FILE,
+    WEIGHTS_FILE,
+    CheckpointError,
+    check_state_dict,
+    save_checkpoint,
+)
+from partflow_videomodel.config import ModelConfig
+from partflow_videomodel.data import CROP_BORDER, CROP_MARGIN, TrainingData, load_training_data
+from partflow_videomodel.objectives import make_objective
+from partflow_videomodel.unet import UNet, count_parameters
+
+TRAIN_CHECKPOINT = "checkpoint.pt"
+TRAIN_LOG = "train_log.json"
+LOSS_PLOT = "loss.png"
+CHECKPOINT_FORMAT = "partflow-videomodel-train"
+CHECKPOINT_VERSION = 1
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` did."""
+
+    out_dir: Path
+    steps: int
+    """Steps the model has been trained for in all (this run and the ones it resumed)."""
+    resumed_from: int
+    """The step this run started at (0 for a fresh run)."""
+    loss_history: list[float]
+    """The training loss of every step, from step 1."""
+    wall_time_s: float
+    """Time spent in the training loop, over every run that built this model."""
+    config: ModelConfig
+    device: str
+    extra: dict[str, Any] = field(default_factory=dict)
+    """The other keys of the written ``config.json``."""
+
+
+def resolve_device(device: str | torch.device | None) -> torch.device:
+    """``None``/``""``/``"auto"``: CUDA when available, else the CPU; else the named device (checked)."""
+    if device is None or (isinstance(device, str) and device in ("", "auto")):
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"unknown device {device!r} (use cpu, cuda, cuda:N or auto)") from exc
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} asked for but CUDA is not available here; use device=cpu or auto")
+    return dev
+
+
+def _check_args(steps: int, batch_size: int, lr: float, ema: float, checkpoint_every: int) -> None:
+    for name, value in (("steps", steps), ("batch_size", batch_size), ("checkpoint_every", checkpoint_every)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if isinstance(lr, bool) or not isinstance(lr, int | float) or not (math.isfinite(lr) and lr > 0):
+        raise ValueError(f"lr must be a positive number, got {lr!r}")
+    if isinstance(ema, bool) or not isinstance(ema, int | float) or not 0 <= ema < 1:
+        raise ValueError(f"ema must be a decay in [0, 1), got {ema!r}")
+
+
+def ema_decay(ema: float, updates: int) -> float:
+    """The EMA decay after ``updates`` updates: ``min(ema, (1 + n) / (10 + n))``."""
+    return min(float(ema), (1.0 + updates) / (10.0 + updates))
+
+
+@torch.no_grad()
+def _ema_update(ema_model: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    for e, p in zip(ema_model.parameters(), model.parameters()):
+        e.lerp_(p.detach(), 1.0 - decay)
+    for e, b in zip(ema_model.buffers(), model.buffers()):
+        e.copy_(b)
+
+
+def _atomic_torch_save(obj: Any, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        torch.save(obj, tmp)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _fingerprint(data: TrainingData) -> dict[str, Any]:
+    """What must not change between a checkpoint and the run that resumes it."""
+    return {"files": [c.path for c in data.clips], "crop_sides": data.crop_sides, "crop_margin": data.margin}
+
+
+def read_train_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The training state saved at ``path`` (validated for format); :class:`CheckpointError` naming it otherwise."""
+    path = Path(path)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError, KeyError) as exc:
+        raise CheckpointError(f"{path}: cannot read the training checkpoint, it is truncated or corrupt "
+                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); delete it to "
+                              f"start the run over") from exc
+    keys = ("format", "version", "step", "config", "train_args", "data", "model", "ema", "optimizer", "rng",
+            "loss_history", "elapsed_s")
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a partflow video-model training checkpoint")
+    if state.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path}: training checkpoint version {state.get('version')!r}, this code reads "
+                              f"{CHECKPOINT_VERSION}")
+    missing = [k for k in keys if k not in state]
+    if missing:
+        raise CheckpointError(f"{path}: the training checkpoint lacks {', '.join(missing)}")
+    if not isinstance(state["loss_history"], list) or len(state["loss_history"]) != state["step"]:
+        raise CheckpointError(f"{path}: the loss history does not match the step ({state['step']})")
+    return state
+
+
+def _differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+    return [f"{k}: {a.get(k)!r} there, {b.get(k)!r} here" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+
+
+def _resume(path: Path, state: dict[str, Any], config: ModelConfig, train_args: dict[str, Any],
+            fingerprint: dict[str, Any], model: torch.nn.Module, ema_model: torch.nn.Module,
+            optimizer: torch.optim.Optimizer) -> None:
+    """Check that ``state`` belongs to this run and load it into the model, its EMA copy and the optimiser."""
+    hint = "; train into another --out folder, or delete it to start over"
+    diff = _differences(state["config"], config.to_dict())
+    if diff:
+        raise CheckpointError(f"{path}: written for another model config ({'; '.join(diff)}){hint}")
+    diff = _differences(state["train_args"], train_args)
+    if diff:
+        raise CheckpointError(f"{path}: written with other training arguments ({'; '.join(diff)}){hint}")
+    if state["data"] != fingerprint:
+        old, new = state["data"], fingerprint
+        what = []
+        if old.get("files") != new.get("files"):
+            gone = sorted(set(old.get("files", [])) - set(new["files"]))
+            added = sorted(set(new["files"]) - set(old.get("files", [])))
+            what.append(f"clips added: {', '.join(added[:3]) or 'none'}, clips gone: {', '.join(gone[:3]) or 'none'}")
+        if old.get("crop_sides") != new.get("crop_sides") or old.get("crop_margin") != new.get("crop_margin"):
+            what.append(f"crop sides {old.get('crop_sides')} there, {new.get('crop_sides')} here")
+        raise CheckpointError(f"{path}: written for other training data ({'; '.join(what) or 'it changed'}){hint}")
+    for name, module in (("model", model), ("ema", ema_model)):
+        check_state_dict(f"{path} ({name})", module.state_dict(), state[name])
+        module.load_state_dict(state[name])
+    try:
+        optimizer.load_state_dict(state["optimizer"])
+    except (ValueError, KeyError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: the optimiser state does not fit the model ({exc}){hint}") from exc
+
+
+def _plot_loss(history: list[float], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    steps = np.arange(1, len(history) + 1)
+    loss = np.asarray(history, dtype=np.float64)
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
+    try:
+        ax.plot(steps, loss, color="tab:blue", alpha=0.3, lw=0.8, label="loss per step")
+        window = max(1, min(100, len(loss) // 10))
+        if window > 1:
+            smooth = np.convolve(loss, np.ones(window) / window, mode="valid")
+            ax.plot(steps[window - 1:], smooth, color="tab:blue", lw=1.8, label=f"mean of {window} steps")
+        if np.all(loss > 0):
+            ax.set_yscale("log")
+        ax.set_xlabel("step")
+        ax.set_ylabel("training loss")
+        ax.set_title(title)
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+        fig.savefig(tmp)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+
+
+def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps: int, batch_size: int = 4,
+          lr: float = 3e-4, ema: float = 0.995, checkpoint_every: int = 100, seed: int | None = None,
+          device: str | torch.device | None = None, progress: bool = True, crop_margin: float = CROP_MARGIN,
+          on_step: Callable[[int, float], None] | None = None) -> TrainResult:
+    """Train ``config``'s network on the clips under ``data_dir`` for ``steps`` steps in all, into ``out_dir``.
+
+    ``config.task_names`` empty trains on every task found (the written config names them); ``config.objective`` picks
+    regression or diffusion. ``seed`` (default ``config.seed``) seeds the initialisation, the batches and the noise;
+    ``device`` ``None`` is CUDA when available, else the CPU; ``crop_margin`` scales the crop side over the part's
+    largest extent; ``on_step(step, loss)`` is called after every step (an exception there stops the run, leaving the
+    last checkpoint). If ``out_dir`` holds a training checkpoint of the same model, arguments and data, training
+    continues from its step (a checkpoint at or past ``steps`` only rewrites the final outputs). See the module for
+    what is written.
+    """
+    _check_args(steps, batch_size, lr, ema, checkpoint_every)
+    if seed is not None:
+        config = dataclasses.replace(config, seed=int(seed))
+    out_dir = Path(out_dir)
+    t_data = time.perf_counter()
+    data = load_training_data(data_dir, config, margin=crop_margin, progress=progress)
+    data_time = time.perf_counter() - t_data
+    config = data.config
+    dev = resolve_device(device)
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        model = UNet.from_config(config)
+    model.to(dev).train()
+    ema_model = copy.deepcopy(model).eval()
+    for p in ema_model.parameters():
+        p.requires_grad_(False)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=lr)
+    objective = make_objective(config)
+    batch_rng = np.random.default_rng(config.seed)
+    noise_gen = torch.Generator(device=dev).manual_seed(config.seed)
+
+    train_args = {"batch_size": batch_size, "lr": float(lr), "ema": float(ema), "seed": config.seed}
+    fingerprint = _fingerprint(data)
+    ckpt_path = out_dir / TRAIN_CHECKPOINT
+    start, history, elapsed_before, resumes = 0, [], 0.0, []
+    if ckpt_path.exists():
+        state = read_train_checkpoint(ckpt_path)
+        _resume(ckpt_path, state, config, train_args, fingerprint, model, ema_model, optimizer)
+        start, history = int(state["step"]), [float(v) for v in state["loss_history"]]
+        elapsed_before = float(state["elapsed_s"])
+        resumes = [int(s) for s in state.get("resumes", [])] + [start]
+        batch_rng.bit_generator.state = json.loads(state["rng"]["numpy"])
+        noise_gen.set_state(state["rng"]["torch"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    cond_all, frames_all, task_all = data.cond.to(dev), data.frames.to(dev), data.task.to(dev)
+    n_examples = len(data)
+
+    def save(step: int, elapsed: float) -> None:
+        _atomic_torch_save({
+            "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "step": step, "config": config.to_dict(),
+            "train_args": train_args, "data": fingerprint,
+            "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            "ema": {k: v.detach().cpu() for k, v in ema_model.state_dict().items()},
+            "optimizer": optimizer.state_dict(),
+            "rng": {"numpy": json.dumps(batch_rng.bit_generator.state), "torch": noise_gen.get_state()},
+            "loss_history": list(history), "elapsed_s": elapsed, "resumes": resumes}, ckpt_path)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, initial=min(start, steps), desc=f"train {config.objective}", unit="step",
+                   dynamic_ncols=True)
+    t0 = time.perf_counter()
+    step = start
+    try:
+        while step < steps:
+            idx = torch.from_numpy(batch_rng.integers(0, n_examples, size=batch_size)).to(dev)
+            loss = objective.loss(model, cond_all[idx], frames_all[idx], task_all[idx], generator=noise_gen)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"the training loss became {loss.item()} at step {step + 1}; lower lr")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            _ema_update(ema_model, model, ema_decay(ema, step))
+            step += 1
+            value = float(loss.detach())
+            history.append(value)
+            if step % checkpoint_every == 0 or step == steps:
+                save(step, elapsed_before + time.perf_counter() - t0)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{value:.4f}", refresh=False)
+            if on_step is not None:
+                on_step(step, value)
+    finally:
+        if bar is not None:
+            bar.close()
+    session = time.perf_counter() - t0
+    wall = elapsed_before + session
+
+    tail = history[-max(1, min(50, len(history))):]
+    training = {"steps": step, "batch_size": batch_size, "lr": float(lr), "ema": float(ema), "seed": config.seed,
+                "checkpoint_every": checkpoint_every, "device": str(dev), "weights": "EMA",
+                "wall_time_s": round(wall, 3), "data_time_s": round(data_time, 3),
+                "steps_per_s": round((step - start) / session, 3) if session > 0 and step > start else None,
+                "final_loss": history[-1] if history else None, "final_loss_mean50": float(np.mean(tail)) if history else None,
+                "resumed_at": resumes, "parameters": count_parameters(model)}
+    extra = {"format": "partflow-videomodel", "tasks": data.sentences, "crop_sides": data.crop_sides,
+             "crop_margin": data.margin, "crop_border": CROP_BORDER, "image_sizes": data.image_sizes,
+             "data": data.summary(), "training": training}
+    save_checkpoint(out_dir, ema_model, config, extra=extra)
+    _plot_loss(history, out_dir / LOSS_PLOT, f"{config.objective}: {len(data)} clips, {step} steps, batch {batch_size}")
+    log = {**training, "model": config.to_dict(), "data_dir": str(data_dir), "clips": len(data), "loss": history,
+           "outputs": [WEIGHTS_FILE, CONFIG_FILE, LOSS_PLOT, TRAIN_LOG, TRAIN_CHECKPOINT]}
+    _atomic_write_text(out_dir / TRAIN_LOG, json.dumps(log, indent=1) + "\n")
+    return TrainResult(out_dir=out_dir, steps=step, resumed_from=start, loss_history=history, wall_time_s=wall,
+                       config=config, device=str(dev), extra=extra)

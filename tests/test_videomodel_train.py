@@ -1,0 +1,355 @@
+"""Training the learned video model on recorded clips, resuming it, loading it, and running it as a video generator.
+
+A tiny dataset is recorded once on the rendered ``testscene`` (64x48 frames, 3 tasks x 2 cameras x 2 seeds, 4 future
+frames); the models are tiny (channels (8, 16), 16x16 crops, 4 frames) and torch runs on one thread.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("partflow_videomodel")
+pytest.importorskip("h5py")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from partflow_videomodel.checkpoint import CheckpointError, load_trained  # noqa: E402
+from partflow_videomodel.config import ModelConfig  # noqa: E402
+from partflow_videomodel.data import frame_indices, load_training_data  # noqa: E402
+from partflow_videomodel.train import TRAIN_CHECKPOINT, train  # noqa: E402
+from partflow_videomodel.trainconfig import load_train_config, resolve_train_config  # noqa: E402
+from partflow_videomodel.views import covering_side, crop_box  # noqa: E402
+
+from partflow.dataset import clip_path, read_clip, record  # noqa: E402
+from partflow.errors import ConfigError, DatasetError, PluginError  # noqa: E402
+from partflow.types import PartMask, RGBDVideo  # noqa: E402
+
+SMALL = {"width": 64, "height": 48}
+TINY = ModelConfig(size=16, frames=4, channels=(8, 16))
+TASKS = ("hinge", "lift", "slide")
+SENTENCES = {"hinge": "open the door", "lift": "lift and turn the box", "slide": "pull the drawer"}
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """The suite shares two cores: every test here runs torch on one thread."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def suite():
+    pytest.importorskip("mujoco")
+    pytest.importorskip("partflow_testscene")
+    from partflow.plugins import load_plugins
+
+    suite = load_plugins().registry.get("suite", "testscene").build(SMALL)
+    yield suite
+    suite.close()
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory, suite):
+    out = tmp_path_factory.mktemp("vm") / "demos"
+    record(suite, out, cameras=["front", "side"], seeds=[100, 101], num_frames=4, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def regression_model(tmp_path_factory, data_dir):
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("vm") / "regression"
+    result = train(TINY, data_dir, out, steps=60, lr=3e-3, checkpoint_every=20, progress=False)
+    return out, result
+
+
+@pytest.fixture(scope="module")
+def diffusion_model(tmp_path_factory, data_dir):
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("vm") / "diffusion"
+    config = ModelConfig(size=16, frames=4, channels=(8, 16), objective="diffusion", train_timesteps=20)
+    result = train(config, data_dir, out, steps=8, lr=3e-3, checkpoint_every=4, progress=False)
+    return out, result
+
+
+def observation(suite, task: str = "slide", camera: str = "front", seed: int = 7):
+    scene = suite.make_scene(task)
+    scene.reset(seed)
+    obs = scene.observe(camera)
+    return scene, obs, PartMask(np.isin(obs.segmentation, scene.part_ids()), source="test")
+
+
+def build(kind: str, **params):
+    from partflow.plugins import load_plugins
+
+    return load_plugins().registry.get("video_generator", kind).build(params)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# data
+
+
+def test_frame_indices_spread_evenly_and_end_at_the_goal():
+    assert frame_indices(16, 8).tolist() == [2, 4, 6, 8, 10, 12, 14, 16]
+    assert frame_indices(4, 4).tolist() == [1, 2, 3, 4]
+    assert frame_indices(7, 3).tolist() == [2, 5, 7]
+    with pytest.raises(DatasetError, match="fewer than the model's 8"):
+        frame_indices(4, 8)
+
+
+def test_training_examples_and_crop_sides(data_dir):
+    data = load_training_data(data_dir, TINY)
+    assert len(data) == 12 and data.config.task_names == TASKS and data.config.num_tasks == 3
+    assert data.cond.shape == (12, 5, 16, 16) and data.frames.shape == (12, 5, 4, 16, 16)
+    assert data.cond.min() >= -1 and data.cond.max() <= 1
+    assert data.sentences == SENTENCES
+    assert data.image_sizes["hinge"]["side"] == [64, 48]
+    for task in TASKS:
+        for camera in ("front", "side"):
+            clips = [read_clip(clip_path(data_dir, task, camera, s)) for s in (100, 101)]
+            assert data.crop_sides[task][camera] == max(covering_side(c.masks, margin=1.1) for c in clips)
+    assert [data.config.task_names[i] for i in data.task.tolist()] == [c.task for c in data.clips]
+    # the frame-0 part sits at depth ~0 of its own codec, and the mask channel holds it
+    assert (data.cond[:, 4] > 0).any(dim=(1, 2)).all()
+    only = load_training_data(data_dir, ModelConfig(size=16, frames=4, channels=(8, 16), num_tasks=1,
+                                                    task_names=("lift",)))
+    assert len(only) == 4 and only.config.task_names == ("lift",)
+    assert load_training_data(data_dir, TINY).summary()["per_task_camera"]["slide"] == {"front": 2, "side": 2}
+
+
+def test_bad_datasets_are_clear_errors(tmp_path, data_dir):
+    with pytest.raises(DatasetError, match="does not exist"):
+        load_training_data(tmp_path / "nowhere", TINY)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DatasetError, match="no clips"):
+        load_training_data(tmp_path / "empty", TINY)
+    broken = tmp_path / "broken"
+    shutil.copytree(data_dir, broken)
+    victim = clip_path(broken, "lift", "side", 101)
+    victim.write_bytes(victim.read_bytes()[:1000])
+    with pytest.raises(DatasetError, match="seed_00101.h5"):
+        load_training_data(broken, TINY)
+    with pytest.raises(DatasetError, match="fewer than the model's 6"):
+        load_training_data(data_dir, ModelConfig(size=16, frames=6, channels=(8, 16)))
+    with pytest.raises(DatasetError, match="no clips of task"):
+        load_training_data(data_dir, ModelConfig(size=16, frames=4, channels=(8, 16), num_tasks=1, task_names=("x",)))
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# training
+
+
+def test_training_lowers_the_loss_and_writes_its_outputs(regression_model):
+    out, result = regression_model
+    history = np.asarray(result.loss_history)
+    assert result.steps == 60 and result.resumed_from == 0 and len(history) == 60
+    assert history[-10:].mean() < 0.75 * history[:10].mean(), (history[:10].mean(), history[-10:].mean())
+    for name in ("model.safetensors", "config.json", "loss.png", "train_log.json", TRAIN_CHECKPOINT):
+        assert (out / name).is_file(), name
+    assert (out / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    config = json.loads((out / "config.json").read_text())
+    assert config["model"]["task_names"] == list(TASKS) and config["model"]["objective"] == "regression"
+    assert config["tasks"] == SENTENCES
+    assert set(config["crop_sides"]) == set(TASKS) and set(config["crop_sides"]["hinge"]) == {"front", "side"}
+    assert config["training"]["steps"] == 60 and config["training"]["wall_time_s"] > 0
+    assert config["training"]["weights"] == "EMA" and config["data"]["clips"] == 12
+    log = json.loads((out / "train_log.json").read_text())
+    assert log["loss"] == result.loss_history and log["steps"] == 60
+    # the saved weights are the EMA copy, which differs from the raw weights in the training checkpoint
+    model, model_config, extra = load_trained(out)
+    state = torch.load(out / TRAIN_CHECKPOINT, weights_only=True)
+    assert model_config.task_names == TASKS and extra["crop_sides"] == config["crop_sides"]
+    assert all(torch.equal(v, state["ema"][k]) for k, v in model.state_dict().items())
+    assert not all(torch.equal(state["model"][k], state["ema"][k]) for k in state["model"])
+
+
+def test_a_killed_run_resumes_where_its_checkpoint_left_off(tmp_path, data_dir):
+    whole = train(TINY, data_dir, tmp_path / "whole", steps=30, lr=3e-3, checkpoint_every=10, progress=False)
+
+    def kill_at_25(step: int, loss: float) -> None:
+        if step == 25:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(TINY, data_dir, tmp_path / "killed", steps=30, lr=3e-3, checkpoint_every=10, progress=False,
+              on_step=kill_at_25)
+    assert not (tmp_path / "killed" / "model.safetensors").exists()
+    assert torch.load(tmp_path / "killed" / TRAIN_CHECKPOINT, weights_only=True)["step"] == 20
+    resumed = train(TINY, data_dir, tmp_path / "killed", steps=30, lr=3e-3, checkpoint_every=10, progress=False)
+    assert resumed.resumed_from == 20 and resumed.steps == 30 and len(resumed.loss_history) == 30
+    # the continued run drew the same batches as the uninterrupted one
+    np.testing.assert_allclose(resumed.loss_history, whole.loss_history, rtol=1e-6)
+    a, _, _ = load_trained(tmp_path / "whole")
+    b, _, extra = load_trained(tmp_path / "killed")
+    for k, v in a.state_dict().items():
+        torch.testing.assert_close(b.state_dict()[k], v, rtol=1e-5, atol=1e-7)
+    assert extra["training"]["resumed_at"] == [20]
+    # more steps later: it continues again
+    more = train(TINY, data_dir, tmp_path / "killed", steps=35, lr=3e-3, checkpoint_every=10, progress=False)
+    assert more.resumed_from == 30 and more.steps == 35 and len(more.loss_history) == 35
+
+
+def test_corrupt_or_mismatched_training_checkpoints_are_clear_errors(tmp_path, data_dir, regression_model):
+    out = tmp_path / "run"
+    shutil.copytree(regression_model[0], out)
+    ckpt = out / TRAIN_CHECKPOINT
+    good = ckpt.read_bytes()
+    ckpt.write_bytes(good[: len(good) // 2])
+    with pytest.raises(CheckpointError, match=r"checkpoint\.pt: cannot read the training checkpoint, it is truncated"):
+        train(TINY, data_dir, out, steps=70, lr=3e-3, progress=False)
+    ckpt.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match=r"checkpoint\.pt"):
+        train(TINY, data_dir, out, steps=70, lr=3e-3, progress=False)
+    ckpt.write_bytes(good)
+    with pytest.raises(CheckpointError, match=r"another model config \(channels: \[8, 16\] there, \[8, 32\] here\)"):
+        train(ModelConfig(size=16, frames=4, channels=(8, 32)), data_dir, out, steps=70, lr=3e-3, progress=False)
+    with pytest.raises(CheckpointError, match="other training arguments"):
+        train(TINY, data_dir, out, steps=70, lr=1e-3, progress=False)
+    fewer = tmp_path / "fewer"
+    shutil.copytree(data_dir, fewer)
+    clip_path(fewer, "hinge", "front", 101).unlink()
+    with pytest.raises(CheckpointError, match="other training data"):
+        train(TINY, fewer, out, steps=70, lr=3e-3, progress=False)
+
+
+def test_corrupt_or_mismatched_model_folders_are_clear_errors(tmp_path, regression_model):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_trained(tmp_path / "nothing")
+    folder = tmp_path / "model"
+    shutil.copytree(regression_model[0], folder)
+    weights = folder / "model.safetensors"
+    good = weights.read_bytes()
+    weights.write_bytes(good[: len(good) // 2])
+    with pytest.raises(CheckpointError, match=r"model\.safetensors: cannot read the weights, the file is truncated"):
+        load_trained(folder)
+    with pytest.raises(PluginError, match=r"model\.safetensors: cannot read the weights"):
+        build("regression", checkpoint=str(folder))
+    weights.write_bytes(good)
+    config = json.loads((folder / "config.json").read_text())
+    config["model"]["channels"] = [8, 24]
+    (folder / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match=r"model\.safetensors: the weights do not match the model config.*wrong shapes"):
+        load_trained(folder)
+    (folder / "config.json").write_text('{"model": {"size": 16, ')
+    with pytest.raises(CheckpointError, match=r"config\.json: cannot read the model config"):
+        load_trained(folder)
+    (folder / "config.json").unlink()
+    with pytest.raises(FileNotFoundError, match="config.json is missing"):
+        load_trained(folder)
+    with pytest.raises(PluginError, match=r"model is not a video-model checkpoint: config\.json is missing"):
+        build("regression", checkpoint=str(folder))
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the generators
+
+
+def test_regression_generator_from_the_registry(suite, regression_model):
+    out, _ = regression_model
+    generator = build("regression", checkpoint=str(out))
+    assert generator.num_frames == 4 and not generator.oracle
+    scene, obs, mask = observation(suite, "slide", "front")
+    try:
+        generator.bind_scene(scene)
+        video = generator.generate(obs, scene.task, mask)
+        assert isinstance(video, RGBDVideo) and video.rgb.shape == (5, 48, 64, 3) and video.depth.shape == (5, 48, 64)
+        assert video.masks.shape == (5, 48, 64) and video.masks.dtype == np.bool_
+        assert np.array_equal(video.masks[0], mask.mask) and np.array_equal(video.rgb[0], obs.rgb)
+        assert np.array_equal(video.depth[0], obs.depth)
+        assert video.intrinsics == obs.intrinsics and np.array_equal(video.world_from_camera, obs.world_from_camera)
+        assert video.source == "regression (learned)" and video.oracle is False and video.part_poses is None
+        assert all(video.masks[i].any() for i in range(5))
+        # outside the crop box (the training side of slide/front, centred on the part) the future is frame 0
+        box = crop_box(mask.mask, generator.trained.crop_sides["slide"]["front"], size=16)
+        outside = np.ones(obs.shape, bool)
+        outside[max(box.y0, 0):box.y0 + box.side, max(box.x0, 0):box.x0 + box.side] = False
+        assert outside.sum() > 1000
+        assert np.array_equal(video.rgb[1:, outside], np.broadcast_to(obs.rgb[outside], video.rgb[1:, outside].shape))
+        assert np.array_equal(video.depth[1:, outside], np.broadcast_to(obs.depth[outside], (4, outside.sum())))
+        again = generator.generate(obs, "slide", mask)                      # the task name works too; deterministic
+        assert np.array_equal(again.rgb, video.rgb) and np.array_equal(again.depth, video.depth)
+        with pytest.raises(ConfigError, match=r"not trained on the task 'fly'.*hinge \('open the door'\)"):
+            generator.generate(obs, "fly", mask)
+    finally:
+        scene.close()
+    assert build("regression", checkpoint=str(out)).trained is generator.trained          # loaded once
+    with pytest.raises(PluginError, match="num_frames = 6, but the video model"):
+        build("regression", checkpoint=str(out), num_frames=6)
+    with pytest.raises(PluginError, match="trained with the 'regression' objective"):
+        build("diffusion", checkpoint=str(out))
+    with pytest.raises(ConfigError, match="checkpoint must name a trained model folder"):
+        build("regression")
+
+
+def test_diffusion_generator_samples_deterministically(suite, diffusion_model):
+    out, result = diffusion_model
+    assert result.steps == 8 and result.config.objective == "diffusion"
+    generator = build("diffusion", checkpoint=str(out), ddim_steps=3)
+    scene, obs, mask = observation(suite, "hinge", "side")
+    try:
+        video = generator.generate(obs, scene.task, mask)
+        assert video.rgb.shape == (5, 48, 64, 3) and video.source == "diffusion (learned)" and not video.oracle
+        assert np.array_equal(generator.generate(obs, scene.task, mask).rgb, video.rgb)
+    finally:
+        scene.close()
+    with pytest.raises(PluginError, match="ddim_steps = 50 exceeds"):
+        build("diffusion", checkpoint=str(out), ddim_steps=50)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the config file and the command line
+
+
+def test_train_config_files_and_overrides(tmp_path):
+    from pathlib import Path
+
+    configs = Path(__file__).resolve().parents[1] / "plugins" / "videomodel" / "configs"
+    reg = load_train_config(configs / "train-regression.toml")
+    assert reg.model.objective == "regression" and reg.model.size == 64 and reg.train.lr == 3e-4
+    dif = load_train_config(configs / "train-diffusion.toml", ["size=32", "train.lr=1e-3", "model.channels=[8, 16]"],
+                            steps=12)
+    assert dif.model.objective == "diffusion" and dif.model.size == 32 and dif.model.channels == (8, 16)
+    assert dif.train.lr == 1e-3 and dif.train.steps == 12
+    assert resolve_train_config({"video_generator": {"name": "regression"}}, ["name=diffusion"]).model.objective == \
+        "diffusion"
+    for raw, overrides, match in (
+            ({}, [], "must name the objective"),
+            ({"video_generator": {"name": "gan"}}, [], "one of regression, diffusion"),
+            ({"video_generator": {"name": "regression"}, "model": {"sise": 3}}, [], "unknown key.*sise"),
+            ({"video_generator": {"name": "regression"}, "trian": {}}, [], "unknown section"),
+            ({"video_generator": {"name": "regression"}}, ["stepz=3"], "unknown key 'stepz'"),
+            ({"video_generator": {"name": "regression"}}, ["train.steps=0"], "positive integer"),
+            ({"video_generator": {"name": "regression"}}, ["model.size=30", "model.channels=[8, 16, 32]"], "multiple of 4")):
+        with pytest.raises(ConfigError, match=match):
+            resolve_train_config(raw, overrides)
+
+
+def test_partflow_train_command(tmp_path, data_dir, capsys):
+    from partflow.cli import main
+
+    config = tmp_path / "tiny.toml"
+    config.write_text('[video_generator]\nname = "regression"\n\n[model]\nsize = 16\nframes = 4\nchannels = [8, 16]\n\n'
+                      '[train]\nsteps = 100\ncheckpoint_every = 3\nlr = 3e-3\n')
+    out = tmp_path / "cli"
+    args = ["train", "--config", str(config), "--data", str(data_dir), "--out", str(out), "--no-progress"]
+    assert main(args + ["--steps", "4", "--set", "batch_size=2"]) == 0
+    assert "trained regression for 4 steps" in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["training"]["batch_size"] == 2
+    assert 'name = "regression"' in (out / "train_config.toml").read_text()
+    assert main(args + ["--steps", "6", "--set", "batch_size=2"]) == 0
+    assert "resumed at step 4" in capsys.readouterr().out
+    assert json.loads((out / "train_log.json").read_text())["steps"] == 6
+    assert main(args + ["--steps", "8", "--set", "model.size=32"]) == 2
+    assert "another model config" in capsys.readouterr().err
+    assert main(args + ["--steps", "8", "--set", "model.sise=32"]) == 2
+    assert "unknown key(s) sise" in capsys.readouterr().err
+    assert main(["train", "--config", str(config), "--data", str(tmp_path / "none"), "--out", str(tmp_path / "x"),
+                 "--no-progress"]) == 2
+    assert "dataset folder does not exist" in capsys.readouterr().err
