@@ -1,0 +1,133 @@
+"""Parameters of the registration tracker and the retrieval video generator (a light module: no open3d import)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass
+class RegistrationParams:
+    """``registration``: the part's point cloud (video depth inside the per-frame part mask) registered by open3d ICP
+    frame by frame; the query pixels are carried with the accumulated rigid motion.
+
+    The rotation guard (``rotation_guard``): every frame is also aligned with its rotation held at the previous
+    frame's (translation only: a centroid shift refined by an ICP that solves for the translation alone). ICP's
+    rotation is kept only where it lowers the inlier RMSE by more than ``rotation_margin_m``; otherwise the
+    translation-only alignment is taken. The RMSE compares the two alignments on the same points, measured on the
+    frame: its points that either alignment explains (within ``max_correspondence_m`` of the moved source; a point
+    that only one of them explains counts at ``guard_cap_m`` for the other, and every residual is capped there),
+    point-to-plane against the source's normals whatever the ICP variant, since point-to-point distances carry the
+    sampling spacing of the depth pixels (~1-2 mm), which hides a millimetre of improvement. It is measured on the
+    frame rather than on the source so that source points that turned out of view do not count against the turn that
+    hid them. Thin and round parts (a faucet lever, a button) fit about as well turned as not, and plain ICP turns
+    them (a lever flipped 179 degrees, a button spun 77-102 degrees although it only translates): the guard keeps a
+    turn only where the geometry asks for it. The price: with ``reference = "first"`` a slow real turn shows in steps,
+    each once it lowers the RMSE by the margin (on a 10 x 6 x 4 cm box turning 1-2 degrees a frame, up to 2 degrees
+    behind).
+    """
+
+    method: Literal["generalized", "point-to-plane", "point-to-point"] = "generalized"
+    """open3d ICP variant: generalized ICP (plane-to-plane, open3d's covariances; the default: accurate on boxes, flat
+    and round parts), point-to-plane (normals estimated by open3d on the target; ill-conditioned on a flat part, a door
+    or a drawer front, where it spins the part in its own plane) or point-to-point (converges slowly on smooth
+    surfaces)."""
+    use_colour: bool = False
+    """Use open3d's coloured ICP (point-to-plane geometry plus the video's colour) instead of ``method``'s geometric
+    term; it helps on textured parts and does nothing on uniform ones."""
+    colour_lambda_geometric: float = 0.968
+    """Weight of the geometric term in coloured ICP (open3d's default)."""
+    reference: Literal["first", "previous"] = "first"
+    """'first': frame 0's part cloud is registered into every frame (no drift; the rotation guard holds the previous
+    frame's rotation, so a slow turn shows once it has built up past the margin). 'previous': frame n-1's cloud into
+    frame n and the increments accumulated (follows a part whose visible side changes, but drifts, and the guard's
+    margin applies per frame, so a turn slower than the margin per frame is lost)."""
+    predict: Literal["constant-velocity", "previous"] = "constant-velocity"
+    """Initial guess of each frame: the previous frame's motion carried on, or the previous pose."""
+    voxel_m: float = 0.003
+    """Voxel size of the down-sampling before ICP (0: no down-sampling)..."""
+    max_points: int = 1500
+    """...grown until a cloud keeps at most this many points (the cost of ICP grows with them; a 320 x 240 door of
+    ~4000 pixels registers as accurately from 1500)."""
+    normal_radius_m: float = 0.012
+    """Neighbourhood radius of open3d's normal estimation (at most ``normal_max_nn`` neighbours); raised to 3 times the
+    point spacing of frame 0's cloud where that is coarser (a small part far away: Meta-World's faucet handle at 1.8 m
+    is sampled every ~9 mm at 320 x 240)."""
+    normal_max_nn: int = 30
+    max_correspondence_m: float = 0.015
+    """Largest point distance that counts as a correspondence in the fine ICP stage, in the fitness and in the RMSE;
+    raised to 2.5 times the point spacing of frame 0's cloud where that is coarser."""
+    coarse_factor: float = 3.0
+    """A coarse ICP stage with ``coarse_factor`` times the correspondence distance runs first (1: no coarse stage)."""
+    iterations: int = 30
+    """ICP iterations at most per stage."""
+    fitness_threshold: float = 0.2
+    """A frame whose registration matches less than this fraction of the source points (open3d's fitness) is lost:
+    every query is invisible from that frame on."""
+    min_points: int = 20
+    """A frame whose part mask holds fewer valid depth pixels than this is lost (frame 0: an error)."""
+    rotation_guard: bool = True
+    """Compare ICP against the translation-only alignment and keep the rotation only when it pays (see the class)."""
+    rotation_margin_m: float = 0.001
+    """How much ICP's rotation must lower the inlier RMSE (metres) to be kept."""
+    guard_cap_m: float = 0.005
+    """Residuals are capped at this in the RMSE the guard (and the choice between ICP's starts) compares, so that the
+    points no alignment explains (a newly seen face, stray mask pixels) do not drown the margin."""
+    translation_iterations: int = 10
+    """Iterations of the translation-only ICP per stage."""
+    mask_margin_px: int = 2
+    """The per-frame masks are dilated by this much for the visibility check of a query that starts on the part."""
+    occlusion_tolerance_m: float = 0.01
+    """A carried query is visible where the video's depth at its pixel is within this of its own depth."""
+
+    def __post_init__(self) -> None:
+        for key in ("max_correspondence_m", "normal_radius_m", "occlusion_tolerance_m", "colour_lambda_geometric",
+                    "guard_cap_m"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{key} must be a positive number, got {v!r}")
+        if not (math.isfinite(self.voxel_m) and 0 <= self.voxel_m < self.max_correspondence_m):
+            raise ValueError(f"voxel_m must be >= 0 and below max_correspondence_m ({self.max_correspondence_m}), "
+                             f"got {self.voxel_m!r}")
+        if not (math.isfinite(self.coarse_factor) and 1 <= self.coarse_factor <= 20):
+            raise ValueError(f"coarse_factor must be in [1, 20], got {self.coarse_factor!r}")
+        if not 0 <= self.fitness_threshold < 1:
+            raise ValueError(f"fitness_threshold must be in [0, 1), got {self.fitness_threshold!r}")
+        if not (math.isfinite(self.rotation_margin_m) and self.rotation_margin_m >= 0):
+            raise ValueError(f"rotation_margin_m must be >= 0 metres, got {self.rotation_margin_m!r}")
+        if not 0 < self.colour_lambda_geometric <= 1:
+            raise ValueError(f"colour_lambda_geometric must be in (0, 1], got {self.colour_lambda_geometric!r}")
+        for key, low in (("iterations", 1), ("translation_iterations", 1), ("min_points", 6), ("normal_max_nn", 3),
+                         ("max_points", 50),
+                         ("mask_margin_px", 0)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"{key} must be an integer >= {low}, got {v!r}")
+
+
+@dataclass
+class RetrievalParams:
+    """``retrieval``: a recorded demonstration of the same task and camera (``partflow record``), its part moved onto
+    the current part and splatted into the current frame (a baseline for learned video generators)."""
+
+    data: str = ""
+    """Dataset folder recorded by ``partflow record`` (``<task>/<camera>/seed_*.h5``)."""
+    num_frames: int | None = None
+    """Future frames N of the output; the demonstration's frames are resampled to it (nearest recorded frame, no
+    interpolation). Unset: the demonstration's own count."""
+    composite: Literal["always", "nearer"] = "always"
+    """Where the moved part's points land: 'always' replaces the frame's rgb/depth there (the demo's points are the
+    ones its camera saw, so they are already cut by what hid them in the demo, and the current part's own frame-0
+    pixels must not hide it: a button sinking behind its start position), 'nearer' only where they are nearer than
+    the current frame's depth (a z-test against the static scene)."""
+    fill_holes: bool = True
+    """Fill single-pixel holes of the splat (pixels with at least 5 of 8 covered neighbours take their mean)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.data, str) or not self.data.strip():
+            raise ValueError("data must name a dataset folder recorded by `partflow record` "
+                             "(e.g. --set video_generator.data=data/demos)")
+        if self.num_frames is not None and (isinstance(self.num_frames, bool) or not isinstance(self.num_frames, int)
+                                            or not 1 <= self.num_frames <= 256):
+            raise ValueError(f"num_frames must be an integer in [1, 256] (future frames), got {self.num_frames!r}")

@@ -1,0 +1,241 @@
+"""The ``retrieval`` video generator: a recorded demonstration moved onto the current part (a baseline for learned
+generators).
+
+Among the clips of a dataset recorded by ``partflow record`` (:mod:`partflow.dataset`), those of the same task (the
+``task`` sentence against the clip's ``sentence`` attribute, or its task name) and the same camera
+(``observation.camera``) are candidates; the one whose frame-0 part centroid (3D, world frame, from its mask and depth)
+lies nearest to the current part's centroid (``mask.mask`` and ``observation.depth``) is taken. Its part is then moved
+onto the current part by the translation between the two frame-0 centroids: for each demo frame k, the demo's part
+points as recorded in frame k (mask + depth -> world; they carry the demo's own part motion relative to its frame 0)
+plus the offset are splatted into a copy of the current observation with a z-buffer (colour from the demo's RGB),
+replacing rgb and depth where they land (see :class:`~partflow_registration.params.RetrievalParams` ``composite``),
+and the frame's mask is the covered pixels. Frame 0 of the output is the current observation with the given mask.
+
+What it cannot do: the current part's frame-0 pixels stay where they were (a ghost of the part at its start, outside
+the masks: what lies behind it was never seen); the motion is the demo's, only shifted (no rotation of the demo onto a
+part that stands turned, no other goal); occluders that differ between the demo and the current scene are ignored.
+On tasks whose goal does not move between seeds (door, faucet, button), the demo's motion is close to the true one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from partflow.dataset import list_clips, read_clip
+from partflow.errors import ConfigError, DatasetError, InputError
+from partflow.geometry.camera import depth_to_points, project
+from partflow.interfaces import VideoGenerator
+from partflow.types import CameraIntrinsics, Observation, PartMask, RGBDVideo
+from partflow_registration.params import RetrievalParams
+
+
+def _norm(text: str) -> str:
+    return " ".join(str(text).lower().split())
+
+
+@dataclass
+class _Entry:
+    path: Path
+    task: str
+    sentence: str
+    camera: str
+    mtime: float
+    centroid: np.ndarray | None = None
+    """World centroid of the frame-0 part (None until computed; NaN where the mask holds no valid depth)."""
+
+
+def part_centroid(depth: np.ndarray, mask: np.ndarray, intrinsics: CameraIntrinsics,
+                  world_from_camera: np.ndarray) -> np.ndarray:
+    """World-frame centroid of the valid depth pixels inside ``mask`` (NaN when there are none)."""
+    points = depth_to_points(depth, intrinsics, world_from_camera, mask=mask)
+    return points.mean(axis=0) if len(points) else np.full(3, np.nan)
+
+
+def splat(points: np.ndarray, colours: np.ndarray, rgb: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics,
+          world_from_camera: np.ndarray, composite: str = "always", fill_holes: bool = True) -> np.ndarray:
+    """Z-buffer splat of world ``points`` (M, 3) with ``colours`` (M, 3) uint8 into ``rgb``/``depth`` (in place): the
+    nearest point per pixel; ``composite = "nearer"`` writes only where it is nearer than the depth already there.
+    Returns the covered pixels (H, W bool)."""
+    h, w = depth.shape
+    covered = np.zeros((h, w), dtype=bool)
+    if len(points) == 0:
+        return covered
+    px, z = project(points, intrinsics, world_from_camera)
+    ok = np.all(np.isfinite(px), axis=1) & (z > 1e-6)
+    xi = np.rint(np.where(ok, px[:, 0], -1)).astype(np.int64)
+    yi = np.rint(np.where(ok, px[:, 1], -1)).astype(np.int64)
+    ok &= (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    lin, z, col = yi[ok] * w + xi[ok], z[ok], colours[ok]
+    order = np.lexsort((z, lin))  # by pixel, nearest first
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = lin[order][1:] != lin[order][:-1]
+    sel = order[first]
+    zbuf = np.full(h * w, np.inf)
+    cbuf = np.zeros((h * w, 3))
+    zbuf[lin[sel]] = z[sel]
+    cbuf[lin[sel]] = col[sel]
+    zbuf, cbuf = zbuf.reshape(h, w), cbuf.reshape(h, w, 3)
+    if fill_holes:  # one pass: a pixel with >= 5 of its 8 neighbours covered takes their mean (no growth at edges)
+        hit = np.isfinite(zbuf)
+        pz = np.pad(np.where(hit, zbuf, 0.0), 1)
+        pc = np.pad(cbuf * hit[..., None], ((1, 1), (1, 1), (0, 0)))
+        ph = np.pad(hit, 1).astype(np.int64)
+        count = np.zeros((h, w), dtype=np.int64)
+        zsum = np.zeros((h, w))
+        csum = np.zeros((h, w, 3))
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                if dy == dx == 0:
+                    continue
+                sl = (slice(1 + dy, 1 + dy + h), slice(1 + dx, 1 + dx + w))
+                count += ph[sl]
+                zsum += pz[sl]
+                csum += pc[sl]
+        fill = ~hit & (count >= 5)
+        zbuf[fill] = zsum[fill] / count[fill]
+        cbuf[fill] = csum[fill] / count[fill][:, None]
+    covered = np.isfinite(zbuf)
+    if composite == "nearer":
+        existing = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
+        covered &= zbuf < existing
+    depth[covered] = zbuf[covered].astype(np.float32)
+    rgb[covered] = np.clip(np.rint(cbuf[covered]), 0, 255).astype(np.uint8)
+    return covered
+
+
+class RetrievalGenerator(VideoGenerator):
+    """The nearest recorded demonstration of the task and camera, its part moved onto the current one (see the module
+    docstring). ``last_info`` says which demo the last :meth:`generate` used, the offset and the frames taken."""
+
+    def __init__(self, params: RetrievalParams | None = None) -> None:
+        if params is None:
+            raise ConfigError("the retrieval video generator needs its parameters: at least `data`, the folder of "
+                              "demonstrations recorded by `partflow record`")
+        super().__init__(params)
+        self._index: dict[Path, _Entry] = {}
+        self.last_info: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------------------------------------------------------
+    # the dataset
+
+    def _root(self) -> Path:
+        root = Path(self.params.data).expanduser()
+        if not root.is_dir():
+            raise DatasetError(f"retrieval: dataset folder {root} does not exist; record demonstrations into it with "
+                               f"`partflow record --suite SUITE --out {root}` or point video_generator.data at one")
+        return root
+
+    def _entries(self, root: Path) -> list[_Entry]:
+        """The clips under ``root`` with their attributes (read once per file and modification time)."""
+        import h5py
+
+        out = []
+        for path in list_clips(root):
+            mtime = path.stat().st_mtime
+            entry = self._index.get(path)
+            if entry is None or entry.mtime != mtime:
+                try:
+                    with h5py.File(path, "r") as f:
+                        attrs = {k: str(f.attrs.get(k, "")) for k in ("task", "sentence", "camera")}
+                except OSError as exc:
+                    raise DatasetError(f"{path}: cannot read the HDF5 file, it is truncated or corrupt ({exc}); "
+                                       "delete it and record it again") from exc
+                entry = _Entry(path, attrs["task"], attrs["sentence"], attrs["camera"], mtime)
+                self._index[path] = entry
+            out.append(entry)
+        return out
+
+    def _centroid(self, entry: _Entry) -> np.ndarray:
+        if entry.centroid is None:
+            import h5py
+
+            try:
+                with h5py.File(entry.path, "r") as f:
+                    depth = np.asarray(f["depth"][0], dtype=np.float32)
+                    mask = np.asarray(f["masks"][0], dtype=bool)
+                    wfc = np.asarray(f["world_from_camera"], dtype=np.float64)
+                    k = CameraIntrinsics(fx=float(f.attrs["fx"]), fy=float(f.attrs["fy"]), cx=float(f.attrs["cx"]),
+                                         cy=float(f.attrs["cy"]), width=int(f.attrs["width"]),
+                                         height=int(f.attrs["height"]))
+            except (OSError, KeyError, ValueError, InputError) as exc:
+                raise DatasetError(f"{entry.path}: cannot read frame 0 of the clip ({type(exc).__name__}: {exc})") from exc
+            entry.centroid = part_centroid(depth, mask, k, wfc)
+        return entry.centroid
+
+    @staticmethod
+    def _describe(entries: list[_Entry]) -> str:
+        cams: dict[tuple[str, str], set[str]] = {}
+        for e in entries:
+            cams.setdefault((e.sentence, e.task), set()).add(e.camera)
+        return "; ".join(f"'{s}' ({t}) from {', '.join(sorted(c))}" for (s, t), c in sorted(cams.items()))
+
+    def _candidates(self, root: Path, task: str, camera: str) -> list[_Entry]:
+        entries = self._entries(root)
+        if not entries:
+            raise DatasetError(f"retrieval: {root} holds no recorded clip (<task>/<camera>/seed_*.h5); record some with "
+                               f"`partflow record --suite SUITE --out {root}`")
+        want = _norm(task)
+        same_task = [e for e in entries if want in (_norm(e.sentence), _norm(e.task))]
+        found = [e for e in same_task if e.camera == camera]
+        if not found:
+            if same_task:
+                cams = sorted({e.camera for e in same_task})
+                raise DatasetError(f"retrieval: no recorded clip of task '{task}' from camera '{camera or '(unnamed)'}' "
+                                   f"in {root}; that task was recorded from {', '.join(cams)}. The dataset holds: "
+                                   f"{self._describe(entries)}")
+            raise DatasetError(f"retrieval: no recorded clip of task '{task}' in {root}. The dataset holds: "
+                               f"{self._describe(entries)}")
+        return found
+
+    # ------------------------------------------------------------------------------------------------------------------
+    # the role
+
+    def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
+        p: RetrievalParams = self.params
+        if mask.mask.shape != observation.shape:
+            raise InputError(f"part mask is {mask.mask.shape[1]}x{mask.mask.shape[0]} but the observation is "
+                             f"{observation.shape[1]}x{observation.shape[0]}")
+        root = self._root()
+        candidates = self._candidates(root, task, observation.camera)
+        here = part_centroid(observation.depth, mask.mask, observation.intrinsics, observation.world_from_camera)
+        if not np.all(np.isfinite(here)):
+            raise InputError("retrieval: the part mask holds no pixel with valid depth, so the part's position is "
+                             "unknown")
+        dists = [float(np.linalg.norm(self._centroid(e) - here)) for e in candidates]
+        dists = [d if np.isfinite(d) else np.inf for d in dists]
+        if not np.isfinite(min(dists)):
+            raise DatasetError(f"retrieval: none of the {len(candidates)} clips of task '{task}' from camera "
+                               f"'{observation.camera}' shows its part with valid depth in frame 0")
+        best = candidates[int(np.argmin(dists))]
+        clip = read_clip(best.path)
+        offset = here - self._centroid(best)
+
+        demo_n = clip.num_frames - 1
+        n = demo_n if p.num_frames is None else p.num_frames
+        picks = [int(round(i * demo_n / n)) for i in range(n + 1)]
+        h, w = observation.shape
+        rgb = np.empty((n + 1, h, w, 3), dtype=np.uint8)
+        depth = np.empty((n + 1, h, w), dtype=np.float32)
+        masks = np.zeros((n + 1, h, w), dtype=bool)
+        rgb[0], depth[0], masks[0] = observation.rgb, observation.depth, mask.mask
+        k_demo = clip.intrinsics
+        for i, j in enumerate(picks[1:], start=1):
+            rgb[i], depth[i] = observation.rgb, observation.depth
+            keep = clip.masks[j] & np.isfinite(clip.depth[j]) & (clip.depth[j] > 0)
+            points = depth_to_points(clip.depth[j], k_demo, clip.world_from_camera, mask=keep) + offset
+            colours = clip.rgb[j][keep]  # depth_to_points keeps the same pixels in the same (row-major) order
+            masks[i] = splat(points, colours, rgb[i], depth[i], observation.intrinsics, observation.world_from_camera,
+                             p.composite, p.fill_holes)
+        try:
+            rel = best.path.relative_to(root).as_posix()
+        except ValueError:
+            rel = str(best.path)
+        self.last_info = {"demo": str(best.path), "distance_m": float(min(dists)), "offset": offset.tolist(),
+                          "frames": picks, "candidates": len(candidates)}
+        return RGBDVideo(rgb=rgb, depth=depth, intrinsics=observation.intrinsics,
+                         world_from_camera=observation.world_from_camera, masks=masks, source=f"retrieval (demo {rel})",
+                         oracle=False)
