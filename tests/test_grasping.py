@@ -24,6 +24,7 @@ from partflow_grasping import plugin as grasping_plugin  # noqa: E402
 from partflow_grasping.antipodal import AntipodalGraspDetector  # noqa: E402
 from partflow_grasping.collision import VoxelCollider, gripper_in_collision  # noqa: E402
 from partflow_grasping.gripper import GripperGeometry  # noqa: E402
+from partflow_grasping.motion import facing_fraction  # noqa: E402
 from partflow_grasping.params import AntipodalParams  # noqa: E402
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -475,3 +476,24 @@ def test_viewpoint_orients_normals_toward_the_camera(can) -> None:
     assert np.all(np.einsum("ij,ij->i", surface.normals, eye - surface.points) >= 0)
     grasps = AntipodalGraspDetector(AntipodalParams(viewpoint=tuple(eye))).detect(part, scene, GRIPPER)
     assert abs(grasps[0].pose[2, 0]) < 0.2
+
+
+def stem_scene() -> tuple[np.ndarray, np.ndarray]:
+    """A button stem (2 cm across, 6 cm long along y) that sinks into its housing at y = 0, seen from the side, so
+    that the stem's front face (the one a finger pushes) is seen edge-on: too few points face the push."""
+    stem = cylinder(0.01, 0.06, (0.0, -0.03, 0.0), axis=(0, 1, 0))
+    housing = box((0.2, 0.1, 0.2), (0.0, 0.05, 0.0))
+    return render([stem], [housing], eye=(0.45, -0.15, 0.25), target=(0.0, -0.03, 0.0))
+
+
+def test_a_stroke_into_the_housing_is_a_push_although_the_pushed_face_is_unseen(detector) -> None:
+    part, scene = stem_scene()
+    surface = detector.estimate_surface(part)
+    assert facing_fraction(surface.normals, np.array([0.0, 1.0, 0.0]), 35.0).mean() < 0.15  # the face rule alone fails
+    push = translation(np.array([0.0, 1.0, 0.0]), 0.03)
+    contact = detector.detect(part, scene, GRIPPER, push)[0]
+    assert contact.kind == "contact"
+    assert contact.pose[:3, 2] @ np.array([0.0, 1.0, 0.0]) > 0.9  # it presses along the stroke
+    # the same stem drawn away from the housing (pulled out) runs into nothing: it is held, not pushed
+    pulled = detector.detect(part, scene, GRIPPER, translation(np.array([0.0, -1.0, 0.0]), 0.03))[0]
+    assert pulled.kind == "grasp"

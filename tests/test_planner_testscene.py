@@ -14,8 +14,9 @@ import pytest
 pytest.importorskip("mujoco")
 
 from partflow.config import load_config  # noqa: E402
-from partflow.errors import PartLeftFrameError, PlanningError  # noqa: E402
+from partflow.errors import PartLeftFrameError, PlanningError, UnreachableError  # noqa: E402
 from partflow.geometry.rigid import pose_error  # noqa: E402
+from partflow.interfaces import Embodiment, GripperModel  # noqa: E402
 from partflow.planner import Planner, PlannerOptions  # noqa: E402
 from partflow.session import build_backends, open_scene, plan_on_scene  # noqa: E402
 from partflow.types import RGBDVideo, Tracks  # noqa: E402
@@ -122,3 +123,47 @@ def test_lost_tracks_fall_back_to_the_video_mask_translation(registry):
     travel = np.linalg.norm(truth[-1][:3, 3])
     error = np.linalg.norm(fallback.part_poses[-1][:3, 3] - truth[-1][:3, 3])
     assert travel > 0.1 and error < 0.1 * travel, f"{1000 * error:.1f} mm off a {1000 * travel:.0f} mm slide"
+
+
+class _ShortReach(Embodiment):
+    """A floating gripper that follows a grasp only ``radius`` metres from where it took it (joints = the grasp's
+    start and the current position), so every candidate's trajectory leaves its reach part of the way."""
+
+    def __init__(self, radius: float):
+        super().__init__(None)
+        self.radius = radius
+
+    def gripper_model(self) -> GripperModel:
+        return GripperModel(max_width=0.08, finger_depth=0.04, finger_boxes=(((-0.045, 0, -0.02), (0.005, 0.01, 0.02)),
+                                                                             ((0.045, 0, -0.02), (0.005, 0.01, 0.02))))
+
+    def flange_from_gripper(self) -> np.ndarray:
+        return np.eye(4)
+
+    def solve_ik(self, flange_pose, initial=None):
+        origin = flange_pose[:3, 3] if initial is None else initial[:3]
+        if np.linalg.norm(flange_pose[:3, 3] - origin) > self.radius:
+            raise UnreachableError(f"{np.linalg.norm(flange_pose[:3, 3] - origin):.3f} m from the grasp")
+        return np.concatenate([origin, flange_pose[:3, 3]])
+
+    def forward_kinematics(self, joints):
+        pose = np.eye(4)
+        pose[:3, 3] = joints[3:]
+        return pose
+
+
+def test_a_plan_stops_at_its_last_reachable_waypoint(registry):
+    """The slide moves the panel 15 cm; an arm that follows 8.5 cm gets a shorter plan that says where it stops,
+    not a plan with unreachable waypoints (nor none)."""
+    plan, scene, backends, _ = _plan(registry, "run.task=slide", "tracker.name=oracle")
+    detector = registry.get("grasp_detector", "antipodal").build()
+    planner = Planner(backends.segmenter, backends.video_generator, backends.tracker, detector, _ShortReach(0.085))
+    try:
+        short = planner.plan(scene.observe("front"), scene.task)
+    finally:
+        scene.close()
+    n = len(short.trajectory)
+    assert PlannerOptions().min_plan_frames < n < len(plan.part_poses)
+    assert short.diagnostics["reachable_waypoints"] == n == len(short.part_poses)
+    assert np.linalg.norm(short.trajectory[-1][:3, 3] - short.trajectory[0][:3, 3]) <= 0.085
+    assert any("the plan stops at waypoint" in note for note in short.diagnostics["notes"])

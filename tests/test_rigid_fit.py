@@ -9,7 +9,14 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from partflow.errors import InputError
-from partflow.geometry.rigid import fit_rigid, make_transform, pose_error, weighted_kabsch
+from partflow.geometry.rigid import (
+    RigidFitOptions,
+    fit_rigid,
+    make_transform,
+    pose_error,
+    rotation_angle_deg,
+    weighted_kabsch,
+)
 from partflow.geometry.trajectory import accumulate, apply_motion, densify, screw_interpolate
 
 
@@ -100,3 +107,18 @@ def test_closed_form_screw_interpolation_matches_matrix_exp_log(seed, s):
         return
     reference = np.real(expm(s * np.real(logm(delta)))) @ a
     np.testing.assert_allclose(screw_interpolate(a, b, s), reference, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_lifting_noise_on_a_small_translated_part_is_not_read_as_a_rotation(seed):
+    """Thirty points of a 2 cm stem with 3 mm noise, translated 1 cm: the relative rotation evidence keeps the fit a
+    pure translation; a real 15 deg turn of the same points is kept."""
+    rng = np.random.default_rng(seed)
+    src = rng.uniform(-0.01, 0.01, size=(30, 3)) * [1.0, 3.0, 1.0] + [0.1, 0.7, 0.1]
+    options = RigidFitOptions(rotation_evidence_m=0.001, rotation_evidence_fraction=0.4)
+    moved = src + [0.0, 0.01, 0.0] + rng.normal(scale=0.003, size=src.shape)
+    assert rotation_angle_deg(fit_rigid(src, moved, options).transform) == 0.0
+    turn = make_transform(Rotation.from_euler("z", 15, degrees=True).as_matrix(), [0.0, 0.0, 0.0])
+    centre = src.mean(axis=0)
+    turned = (src - centre) @ turn[:3, :3].T + centre + rng.normal(scale=0.0005, size=src.shape)
+    assert rotation_angle_deg(fit_rigid(src, turned, options).transform) > 10.0

@@ -68,3 +68,53 @@ def test_grasp_offset_puts_the_canonical_origin_between_the_fingertips(registry,
         assert 0.08 < model.max_width < 0.095 and len(model.finger_boxes) == 2
     finally:
         scene.close()
+
+
+def test_the_weld_lead_brings_a_stretched_hand_onto_its_target(registry):
+    """Far out and low, the soft mocap weld leaves the hand ~2 cm short of a commanded pose; leading the mocap by the
+    integral of the hand's error closes the gap (Meta-World's experts do the same by commanding deltas)."""
+    from partflow_sawyer.embodiment import SawyerEmbodiment, _pose_from_mocap, _Run
+    from partflow_sawyer.params import SawyerParams
+
+    scene = registry.get("suite", "metaworld").build().make_scene("assembly")
+    target = _pose_from_mocap(np.array([0.19, 0.83, 0.09]), np.array([1.0, 0.0, 1.0, 0.0]))
+    errors = {}
+    try:
+        for gain in (0.0, SawyerParams().weld_gain):
+            scene.reset(0)
+            run = _Run(SawyerEmbodiment(SawyerParams(weld_gain=gain)), scene, plan=None, max_steps=80)
+            for _ in range(80):
+                run._step(target)
+            errors[gain] = float(np.linalg.norm(scene.hand_pose()[:3, 3] - target[:3, 3]))
+    finally:
+        scene.close()
+    assert errors[0.0] > 0.01, errors
+    assert errors[SawyerParams().weld_gain] < 0.005, errors
+
+
+class _HandOnRails:
+    """A stand-in scene whose hand moves by a fixed step along x each time it is read."""
+
+    def __init__(self, step: float):
+        self.x, self.step = 0.0, step
+
+    def hand_pose(self) -> np.ndarray:
+        self.x += self.step
+        pose = np.eye(4)
+        pose[0, 3] = self.x
+        return pose
+
+
+@pytest.mark.parametrize(("speed", "stalls"), [(0.0, True), (0.005, False)])
+def test_a_lagging_hand_stalls_only_when_it_stops_moving(speed, stalls):
+    from partflow_sawyer.embodiment import SawyerEmbodiment, _Run
+
+    embodiment = SawyerEmbodiment()
+    scene = _HandOnRails(speed)
+    run = _Run(embodiment, scene, plan=None, max_steps=100)
+    command = np.eye(4)
+    results = []
+    for _ in range(2 * embodiment.params.stall_steps):
+        command[0, 3] = scene.x + 0.05  # always 5 cm ahead of the hand (> stall_distance_m)
+        results.append(run._stalled(command))
+    assert any(results) is stalls
