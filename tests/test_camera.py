@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -51,3 +52,20 @@ def test_depth_to_points_skips_invalid_pixels_and_respects_mask():
     assert len(depth_to_points(depth, K)) == 220 * 320
     assert len(depth_to_points(depth, K, mask=mask)) == 100
     assert np.isnan(sample_depth(depth, np.array([[-1.0, 5.0], [400.0, 5.0]]))).all()
+
+
+def test_sample_depth_interpolates_on_a_surface_and_not_across_a_silhouette():
+    """On an inclined plane the subpixel depth is exact to float precision (the nearest pixel's is off by half a pixel's
+    slope); at a silhouette it is one side's depth, never a point floating in between."""
+    from partflow.geometry.camera import sample_depth
+
+    ys, xs = np.mgrid[0:20, 0:30]
+    plane = (1.0 + 0.004 * xs + 0.002 * ys).astype(np.float32)  # 4 mm per pixel along x
+    px = np.array([[10.3, 5.7], [4.5, 12.25]])
+    expected = 1.0 + 0.004 * px[:, 0] + 0.002 * px[:, 1]
+    np.testing.assert_allclose(sample_depth(plane, px), expected, atol=1e-6)
+    assert np.abs(sample_depth(plane, px, surface_step_m=0) - expected).max() > 0.001
+    step = plane.copy()
+    step[:, 15:] += 0.5  # a 50 cm silhouette between columns 14 and 15
+    on_edge = sample_depth(step, np.array([[14.5, 3.0]]))[0]
+    assert on_edge == pytest.approx(step[3, 14]) or on_edge == pytest.approx(step[3, 15])

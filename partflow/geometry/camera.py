@@ -55,15 +55,37 @@ def depth_to_points(depth: np.ndarray, intrinsics: CameraIntrinsics, world_from_
     return backproject(pixels, d[keep], intrinsics, world_from_camera)
 
 
-def sample_depth(depth: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    """Nearest-pixel depth at (M, 2) xy; NaN outside the image. Nearest, not bilinear: blending across a silhouette
-    would invent points floating between the part and the background."""
+def sample_depth(depth: np.ndarray, pixels: np.ndarray, surface_step_m: float = 0.01) -> np.ndarray:
+    """Depth at (M, 2) subpixel xy; NaN outside the image.
+
+    Bilinear where the four surrounding pixels hold valid depths within ``surface_step_m`` of each other (one
+    surface: on a face inclined to the view, the nearest pixel's depth is off by half a pixel's slope, millimetres at a
+    metre), the nearest pixel's depth otherwise: blending across a silhouette would invent points floating between the
+    part and the background. ``surface_step_m=0`` always takes the nearest pixel."""
     h, w = depth.shape
-    xi = np.rint(pixels[:, 0]).astype(np.int64)
-    yi = np.rint(pixels[:, 1]).astype(np.int64)
+    px = np.asarray(pixels, dtype=np.float64)
+    xi = np.rint(px[:, 0]).astype(np.int64)
+    yi = np.rint(px[:, 1]).astype(np.int64)
     inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-    out = np.full(len(pixels), np.nan)
+    out = np.full(len(px), np.nan)
     out[inside] = depth[yi[inside], xi[inside]]
+    if surface_step_m <= 0 or not inside.any():
+        return out
+    x0 = np.floor(px[:, 0]).astype(np.int64)
+    y0 = np.floor(px[:, 1]).astype(np.int64)
+    ok = inside & (x0 >= 0) & (y0 >= 0) & (x0 + 1 < w) & (y0 + 1 < h)
+    if not ok.any():
+        return out
+    x0, y0 = x0[ok], y0[ok]
+    corners = np.stack([depth[y0, x0], depth[y0, x0 + 1], depth[y0 + 1, x0], depth[y0 + 1, x0 + 1]], axis=1)
+    same = np.all(np.isfinite(corners) & (corners > 0), axis=1)
+    same &= (np.nanmax(corners, axis=1) - np.nanmin(corners, axis=1)) <= surface_step_m
+    fx = px[ok, 0] - x0
+    fy = px[ok, 1] - y0
+    blended = ((1 - fx) * (1 - fy) * corners[:, 0] + fx * (1 - fy) * corners[:, 1]
+               + (1 - fx) * fy * corners[:, 2] + fx * fy * corners[:, 3])
+    idx = np.flatnonzero(ok)[same]
+    out[idx] = blended[same]
     return out
 
 

@@ -136,6 +136,17 @@ def _shape(points: np.ndarray) -> _Shape:
     return _Shape(centre, radius, evecs[:, ::-1], elongation, float(np.max(hi - lo)))
 
 
+def fit_sphere(points: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least-squares sphere through ``points``: (centre, radius, RMS radial residual)."""
+    a = np.hstack([2 * points, np.ones((len(points), 1))])
+    b = (points**2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    centre = sol[:3]
+    radius = float(np.sqrt(max(sol[3] + centre @ centre, 0.0)))
+    residual = float(np.sqrt(np.mean((np.linalg.norm(points - centre, axis=1) - radius) ** 2)))
+    return centre, radius, residual
+
+
 def farthest_point_sampling(points: np.ndarray, k: int) -> np.ndarray:
     """Indices of ``k`` points spread over ``points``, starting from the point farthest from the centroid."""
     k = min(k, len(points))
@@ -386,6 +397,18 @@ class AntipodalGraspDetector(GraspDetector):
         y = np.cross(z, x)
         return np.stack([x, y, z], axis=-1)
 
+    def _sphere(self, points: np.ndarray, geometry: GripperGeometry) -> np.ndarray | None:
+        """The centre of the sphere the part's surface fits within ``sphere_tolerance`` x its radius, when the sphere
+        fits between the fingers and the points cover at least a cap of it; else None."""
+        p: AntipodalParams = self.params
+        if p.sphere_tolerance <= 0 or len(points) < 20:
+            return None
+        centre, radius, residual = fit_sphere(points)
+        if not (0.005 < radius < 0.5 * geometry.max_width) or residual > p.sphere_tolerance * radius:
+            return None
+        spread = np.linalg.norm(points - points.mean(axis=0), axis=1).max()
+        return centre if spread > 0.5 * radius else None
+
     def _balance_point(self, part: np.ndarray, body_points: np.ndarray | None,
                        motion: np.ndarray | None) -> np.ndarray | None:
         """The point ``balance_blend`` of the way from the part's centre to the part point nearest the body's
@@ -418,8 +441,14 @@ class AntipodalGraspDetector(GraspDetector):
         if len(axes) == 0:
             return [], stats
         frames = self._frames(axes, surface.mean_normal)
-        # the part-centre term pulls toward the balance point of a lifted body instead of the part's own centre
+        # the part-centre term pulls toward the balance point of a lifted body instead of the part's own centre; a
+        # round part (a ball) seen from one side has its visible box centre ~r/2 toward the camera: its sphere's
+        # centre is where the closing line must pass, or the fingers squeeze it out
         scored_shape = shape if balance is None else replace(shape, centre=np.asarray(balance, dtype=np.float64))
+        sphere = self._sphere(surface.points, geometry)
+        if sphere is not None and balance is None:
+            scored_shape = replace(shape, centre=sphere)
+            stats["sphere_centre"] = sphere.round(4).tolist()
         cands = self._score(surface, scored_shape, frames, centres, depths, geometry, gap0)
         stats["sampled"] = frames.shape[0] * frames.shape[1] * len(depths)
         stats["fitting"] = len(cands.score)

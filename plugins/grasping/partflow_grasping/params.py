@@ -88,6 +88,9 @@ class AntipodalParams:
     lift_height: float = 0.03
     """When the predicted motion raises the part's body by more than this (m) and the body's cloud is given, the
     part-centre term measures from a balance point toward the body's centroid (0 turns this off)."""
+    sphere_tolerance: float = 0.08
+    """A part whose surface fits a sphere (smaller than the opening) within this fraction of its radius (RMS) is
+    grasped through the sphere's centre rather than its visible box centre (0: off)."""
     balance_blend: float = 0.5
     """Where the balance point lies from the part's centre (0) to the part point nearest the body's centroid (1)."""
     approach_direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
