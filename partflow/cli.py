@@ -182,6 +182,13 @@ def cmd_benchmarks(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_episode_args(p: argparse.ArgumentParser, seeds: str) -> None:
+    """--tasks, --cameras and --seeds: which episodes of a suite a command runs."""
+    p.add_argument("--tasks", default="", help="comma-separated task names (default: all of the suite's)")
+    p.add_argument("--cameras", default="", help="comma-separated camera names (default: all of the suite's)")
+    p.add_argument("--seeds", default=seeds, help=f"seeds, e.g. {seeds} or 0,3,5-7 (default {seeds})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="partflow", description="Plan robot actions from object-part scene flow.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -214,9 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(one record per episode), DIR/results.md and DIR/success.png. Running it again on "
                                    "the same DIR keeps finished episodes and runs only the rest.")
     _add_config_args(p)
-    p.add_argument("--tasks", default="", help="comma-separated task names (default: all of the suite's)")
-    p.add_argument("--cameras", default="", help="comma-separated camera names (default: all of the suite's)")
-    p.add_argument("--seeds", default="0-24", help="seeds, e.g. 0-24 or 0,3,5-7 (default 0-24)")
+    _add_episode_args(p, "0-24")
     p.add_argument("--max-replans", type=int, default=10, help="replans after the first plan (default 10)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1; timings are cleanest at 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -232,9 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", required=True, help="suite backend, e.g. metaworld or testscene")
     p.add_argument("--set", action="append", default=[], metavar="suite.KEY=VALUE",
                    help="override a suite parameter (repeatable), e.g. --set suite.width=640")
-    p.add_argument("--tasks", default="", help="comma-separated task names (default: all of the suite's)")
-    p.add_argument("--cameras", default="", help="comma-separated camera names (default: all of the suite's)")
-    p.add_argument("--seeds", default="100-104", help="seeds, e.g. 100-104 or 100,103 (default 100-104)")
+    _add_episode_args(p, "100-104")
     p.add_argument("--frames", type=int, default=16, help="future frames N per clip (default 16; N+1 are stored)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output directory")

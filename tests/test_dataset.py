@@ -27,8 +27,6 @@ from partflow.dataset import (  # noqa: E402
     write_clip,
 )
 
-SMALL = {"width": 64, "height": 48}  # tiny renders keep the recorder tests fast
-
 
 def make_clip(n: int = 4, h: int = 12, w: int = 16, seed: int = 3, poses: bool = True) -> Clip:
     """A synthetic clip with random content (every field set)."""
@@ -192,14 +190,8 @@ def test_eval_seeds_are_refused():
 
 
 @pytest.fixture(scope="module")
-def testscene_suite():
-    pytest.importorskip("mujoco")
-    pytest.importorskip("partflow_testscene")
-    from partflow.plugins import load_plugins
-
-    suite = load_plugins().registry.get("suite", "testscene").build(SMALL)
-    yield suite
-    suite.close()
+def testscene_suite(small_testscene):
+    return small_testscene
 
 
 def test_record_and_resume(tmp_path, testscene_suite):

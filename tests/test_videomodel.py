@@ -36,12 +36,8 @@ H, W = 240, 320
 
 
 @pytest.fixture(autouse=True)
-def one_thread():
-    """The suite shares two cores: every test here runs torch on one thread."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+def one_thread(one_torch_thread):
+    """Every test here runs torch on one thread (see conftest)."""
 
 
 def moving_square(size: int = 16, frames: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -29,30 +29,19 @@ from partflow.dataset import clip_path, read_clip, record  # noqa: E402
 from partflow.errors import ConfigError, DatasetError, PluginError  # noqa: E402
 from partflow.types import PartMask, RGBDVideo  # noqa: E402
 
-SMALL = {"width": 64, "height": 48}
 TINY = ModelConfig(size=16, frames=4, channels=(8, 16))
 TASKS = ("hinge", "lift", "slide")
 SENTENCES = {"hinge": "open the door", "lift": "lift and turn the box", "slide": "pull the drawer"}
 
 
 @pytest.fixture(autouse=True)
-def one_thread():
-    """The suite shares two cores: every test here runs torch on one thread."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+def one_thread(one_torch_thread):
+    """Every test here runs torch on one thread (see conftest)."""
 
 
 @pytest.fixture(scope="module")
-def suite():
-    pytest.importorskip("mujoco")
-    pytest.importorskip("partflow_testscene")
-    from partflow.plugins import load_plugins
-
-    suite = load_plugins().registry.get("suite", "testscene").build(SMALL)
-    yield suite
-    suite.close()
+def suite(small_testscene):
+    return small_testscene
 
 
 @pytest.fixture(scope="module")
