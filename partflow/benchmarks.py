@@ -6,6 +6,7 @@ Nothing in it is typed by hand: every number of ours comes from an episode recor
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -55,7 +56,35 @@ def render(results_dir: Path, out: Path) -> str:
             over = s["median_planning_overhead_s"]
             lines.append(f"| {name} | " + " | ".join(cells) + f" | {'-' if over is None else f'{over:.3f}'} |")
         lines.append("")
+    lines += _training_rows(runs)
     return "\n".join(lines) + "\n"
+
+
+def _training_rows(runs: list[Path]) -> list[str]:
+    """A table of the learned video generators the runs used: checkpoint, steps and training wall time, read from
+    each checkpoint's own config.json (written by ``partflow train``)."""
+    rows = []
+    for run in runs:
+        try:
+            generator = json.loads((run / "config.json").read_text()).get("video_generator", {})
+        except (OSError, ValueError):
+            continue
+        checkpoint = generator.get("checkpoint")
+        if not checkpoint:
+            continue
+        try:
+            info = json.loads((Path(checkpoint) / "config.json").read_text())
+        except (OSError, ValueError):
+            rows.append(f"| {run.name} | {generator.get('name', '?')} | `{checkpoint}` (not found) | - | - | - |")
+            continue
+        train = info.get("training", {})
+        data = info.get("data", {})
+        rows.append(f"| {run.name} | {generator.get('name', '?')} | `{checkpoint}` | {train.get('steps', '-')} | "
+                    f"{data.get('clips', '-')} | {train.get('wall_time_s', float('nan')) / 60:.1f} |")
+    if not rows:
+        return []
+    return ["## Learned video generators", "", "| run | generator | checkpoint | training steps | training clips | "
+            "training wall time (min) |", "|---|---|---|---|---|---|", *rows, ""]
 
 
 def write_benchmarks(results_dir: Path, out: Path) -> Path:
