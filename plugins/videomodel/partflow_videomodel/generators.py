@@ -24,6 +24,7 @@ folder and device.
 from __future__ import annotations
 
 import threading
+from abc import abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -166,8 +167,9 @@ class LearnedVideoGenerator(VideoGenerator):
         """Future frames N of every generated video (it holds N + 1 with frame 0)."""
         return self.trained.config.frames
 
+    @abstractmethod
     def _sample(self, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError
+        """The predicted future (1, 5, T, S, S) in normalised channels for one condition frame and task id."""
 
     def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
         trained, config = self.trained, self.trained.config
