@@ -280,12 +280,14 @@ class Planner:
         fits: list[RigidFit] = []
         steps: list[np.ndarray] = []
         previous_disp = np.eye(4)
-        centroids = self._mask_centroids(video) if opts.lost_tracks == "mask-centroid" else None
+        centroids: np.ndarray | None = None  # lifted only once tracks are lost (most plans never need them)
         lost_from: int | None = None
         for n in range(1, len(points)):
             ref = n - 1 if opts.fit_reference == "previous" else 0
             both = valid[ref] & valid[n]
             count = int(both.sum())
+            if (lost_from is not None or count < 3) and opts.lost_tracks == "mask-centroid" and centroids is None:
+                centroids = self._mask_centroids(video)
             if (lost_from is not None or count < 3) and centroids is not None \
                     and np.isfinite(centroids[n - 1:n + 1]).all():
                 # the tracks are lost, the video's part mask is not: follow its translation for the rest of the plan
