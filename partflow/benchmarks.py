@@ -79,12 +79,26 @@ def _training_rows(runs: list[Path]) -> list[str]:
             continue
         train = info.get("training", {})
         data = info.get("data", {})
-        rows.append(f"| {run.name} | {generator.get('name', '?')} | `{checkpoint}` | {train.get('steps', '-')} | "
-                    f"{data.get('clips', '-')} | {train.get('wall_time_s', float('nan')) / 60:.1f} |")
+        steps, minutes, chain = _training_chain(train)
+        rows.append(f"| {run.name} | {generator.get('name', '?')} | `{checkpoint}` | {steps} | "
+                    f"{data.get('clips', '-')} | {minutes:.1f} | {chain} |")
     if not rows:
         return []
-    return ["## Learned video generators", "", "| run | generator | checkpoint | training steps | training clips | "
-            "training wall time (min) |", "|---|---|---|---|---|---|", *rows, ""]
+    return ["## Learned video generators", "", "Training steps and wall time count every run that built the "
+            "checkpoint, the warm start's included.", "", "| run | generator | checkpoint | training steps | "
+            "training clips | training wall time (min) | runs |", "|---|---|---|---|---|---|---|", *rows, ""]
+
+
+def _training_chain(train: dict) -> tuple[int | str, float, str]:
+    """Total steps, total wall time (min) and a description of a checkpoint's training runs, following warm starts
+    (``training.warm_start.init_training``, written by ``partflow train`` with ``init_from``)."""
+    steps, seconds, parts = 0, 0.0, []
+    while train:
+        steps += int(train.get("steps", 0))
+        seconds += float(train.get("wall_time_s", 0.0))
+        parts.append(f"{train.get('steps', '?')} steps ({float(train.get('wall_time_s', 0.0)) / 60:.1f} min)")
+        train = (train.get("warm_start") or {}).get("init_training") or {}
+    return steps or "-", seconds / 60, " after ".join(parts)
 
 
 def write_benchmarks(results_dir: Path, out: Path) -> Path:

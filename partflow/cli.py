@@ -160,7 +160,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     try:
         result = train(config.model, Path(args.data), out, t.steps, batch_size=t.batch_size, lr=t.lr, ema=t.ema,
                        checkpoint_every=t.checkpoint_every, device=t.device, progress=not args.no_progress,
-                       crop_margin=t.crop_margin)
+                       crop_margin=t.crop_margin, init_from=t.init_from or None)
     except ValueError as exc:
         if isinstance(exc, PartflowError):
             raise
@@ -179,6 +179,41 @@ def cmd_benchmarks(args: argparse.Namespace) -> int:
 
     path = write_benchmarks(Path(args.results), Path(args.out))
     print(f"wrote {path} from {args.results}/*/results.json")
+    return 0
+
+
+def parse_report_config(spec: str) -> tuple[str | None, str, list[str]]:
+    """``[LABEL=]FILE[:KEY=VALUE,KEY=VALUE...]`` -> (label or None, file, overrides) for ``video-report --config``."""
+    label, sep, rest = spec.partition("=")
+    if not sep or "/" in label or label.endswith(".toml"):
+        label, rest = None, spec
+    path, sep, tail = rest.partition(".toml:")
+    if sep:
+        path += ".toml"
+    overrides = [item for item in tail.split(",") if item] if sep else []
+    return label, path, overrides
+
+
+def cmd_video_report(args: argparse.Namespace) -> int:
+    from partflow.config import load_config_file, resolve_config
+    from partflow.evaluation import parse_seeds
+    from partflow.video_report import Generator, video_report
+
+    plugins = load_plugins()
+    _print_failures(plugins)
+    generators = []
+    for spec in args.config:
+        label, path, overrides = parse_report_config(spec)
+        config = resolve_config(load_config_file(path), plugins.registry, [*args.set, *overrides], source=path)
+        generators.append(Generator(label or config.backends["video_generator"].name, config))
+    results = video_report(generators, plugins.registry, _split(args.tasks), _split(args.cameras),
+                           parse_seeds(args.seeds), Path(args.out), progress=not args.no_progress)
+    for label, s in results["summary"].items():
+        o = s["overall"]
+        pose = "-" if o["pose_cm_median"] is None else f"{o['pose_cm_median']:.1f} cm / {o['pose_deg_median']:.1f} deg"
+        depth = "-" if o["depth_cm_median"] is None else f"{o['depth_cm_median']:.1f} cm"
+        print(f"{label}: median final pose error {pose}, depth error {depth}, failed {100 * o['failed']:.0f}%")
+    print(f"Outputs: {args.out}/video_report.json, video_report.md, grid_<task>.png")
     return 0
 
 
@@ -259,6 +294,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config value (repeatable): model.size=32, train.lr=1e-3, or a bare key, size=32")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("video-report", help="generated futures against the oracle future: pose and depth errors, "
+                                            "picture grids",
+                       description="For each config's video generator and each task x camera x seed (never the "
+                                   "evaluation seeds 0-24): the part's pose error at the last generated frame against "
+                                   "the simulator's (oracle) future, the depth error on the part, the mask IoU, and a "
+                                   "picture grid per task (condition, generated, oracle). Writes DIR/video_report.json, "
+                                   "DIR/video_report.md and DIR/grid_<task>.png. See partflow/video_report.py.")
+    p.add_argument("--config", action="append", required=True, metavar="[LABEL=]FILE[:KEY=VALUE,...]",
+                   help="a config whose segmenter, video generator, tracker and planner options make one row "
+                        "(repeatable); e.g. union=examples/metaworld-regression.toml:video_generator.checkpoint=runs/x")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a value of every config (repeatable)")
+    _add_episode_args(p, "30-32")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=cmd_video_report)
 
     p = sub.add_parser("benchmarks", help="regenerate BENCHMARKS.md from results/*/results.json",
                        description="Regenerate BENCHMARKS.md from the results.json files that partflow eval wrote.")

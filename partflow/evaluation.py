@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import statistics
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -58,7 +59,10 @@ def parse_seeds(text: str) -> list[int]:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(raw_config: dict[str, Any], overrides: list[str]) -> None:
+def _worker_init(raw_config: dict[str, Any], overrides: list[str], threads: int | None = None) -> None:
+    if threads is not None:  # before any backend imports a numeric library: N workers share the cores, not N x all
+        for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+            os.environ.setdefault(name, str(threads))
     from partflow.plugins import load_plugins
     from partflow.session import build_backends
 
@@ -142,7 +146,8 @@ def evaluate(config: ResolvedConfig, raw_config: dict[str, Any], tasks: Sequence
             # spawn, not fork: a forked child inherits the parent's OpenGL/EGL context and hangs when it renders
             context = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=context,
-                                     initargs=(raw_config, config.overrides)) as pool:
+                                     initargs=(raw_config, config.overrides,
+                                               max(1, (os.cpu_count() or 1) // workers))) as pool:
                 futures = [pool.submit(_run_one, key, max_replans) for key in todo]
                 for future in as_completed(futures):
                     episodes.append(future.result())

@@ -19,3 +19,23 @@ def test_a_run_with_a_trained_generator_lists_its_checkpoint_and_training_time(t
     steps, clips, minutes = (cell.strip() for cell in row.split("|")[4:7])
     assert int(steps) > 0 and int(clips) > 0 and float(minutes) > 0
     assert "| [learned](" in text  # and its success row
+
+
+def test_a_warm_started_checkpoint_counts_every_training_run(tmp_path):
+    import json
+
+    run = tmp_path / "results" / "warm"
+    shutil.copytree(ROOT / "results" / "metaworld-regression", run)
+    checkpoint = tmp_path / "ckpt"
+    checkpoint.mkdir()
+    first = {"steps": 1000, "wall_time_s": 1200.0}
+    second = {"steps": 300, "wall_time_s": 600.0, "warm_start": {"init_from": "a", "init_training": first}}
+    (checkpoint / "config.json").write_text(json.dumps({"training": second, "data": {"clips": 165}}))
+    config = json.loads((run / "config.json").read_text())
+    config["video_generator"] = {"name": "diffusion", "checkpoint": str(checkpoint)}
+    (run / "config.json").write_text(json.dumps(config))
+    text = render(tmp_path / "results", tmp_path / "BENCHMARKS.md")
+    row = next(line for line in text.splitlines() if line.startswith("| warm | diffusion |"))
+    cells = [cell.strip() for cell in row.split("|")]
+    assert cells[4:7] == ["1300", "165", "30.0"]
+    assert cells[7] == "300 steps (10.0 min) after 1000 steps (20.0 min)"

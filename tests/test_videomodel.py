@@ -11,6 +11,7 @@ import torch
 from partflow_videomodel.checkpoint import load_checkpoint, save_checkpoint
 from partflow_videomodel.config import ModelConfig
 from partflow_videomodel.normalize import (
+    MASK_CHANNEL,
     ChannelCodec,
     depth_to_unit,
     mask_to_unit,
@@ -251,10 +252,83 @@ def test_part_pixels_weigh_part_weight_times_the_others():
     assert on_part / union.sum().item() == pytest.approx(5 * off_part / background.sum().item(), rel=1e-5)
 
 
+def test_frame_weighting_follows_each_frames_own_mask():
+    _, cond, frames, _ = encoded_square()
+    w = part_weights(cond, frames, 4.0, "frame")
+    masks = torch.from_numpy(moving_square()[2][1:])                       # the future frames' masks (T, H, W)
+    assert w.shape == (1, 1, 4, 16, 16)
+    assert torch.equal(w[0, 0], torch.where(masks, 4.0, 1.0))
+    with pytest.raises(ValueError, match="weighting"):
+        part_weights(cond, frames, 4.0, "everywhere")
+
+
+def test_frame_weighting_keeps_an_uncertain_part_that_union_weighting_erases():
+    """Under doubt about where a part went, the symmetric union loss's optimum is "nowhere"; the frame-weighted one keeps
+    the part wherever it is likely enough. A row of 3 pixels, 2 future frames: at frame 1 the part is on one of the 3
+    pixels (equally likely), at frame 2 it covers all of them (so every pixel is in every clip's union)."""
+    cond = -torch.ones(1, 5, 1, 3)
+    clips = []
+    for j in range(3):
+        f = -torch.ones(1, 5, 2, 1, 3)
+        f[:, MASK_CHANNEL, 0, 0, j] = 1.0
+        f[:, MASK_CHANNEL, 1] = 1.0
+        clips.append(f)
+    task = torch.zeros(1, dtype=torch.long)
+
+    class Constant(torch.nn.Module):                                           # the same frame-1 mask everywhere
+        frames = 2
+
+        def __init__(self, mask_change: float) -> None:
+            super().__init__()
+            self.mask_change = mask_change
+
+        def forward(self, x, cond_, task_, timestep=None):
+            out = torch.zeros_like(x)
+            out[:, MASK_CHANNEL, 0] = self.mask_change
+            out[:, MASK_CHANNEL, 1] = 2.0                                      # frame 2 is certain and right
+            return out
+
+    def expected_loss(weighting: str, mask_change: float) -> float:
+        objective = RegressionObjective(part_weight=5.0, weighting=weighting)
+        return sum(objective.loss(Constant(mask_change), cond, f, task).item() for f in clips)
+
+    assert expected_loss("union", 0.0) < expected_loss("union", 2.0)          # symmetric: predict no part
+    assert expected_loss("frame", 2.0) < expected_loss("frame", 0.0)          # asymmetric: keep it on all three
+
+
+def test_ddim_with_a_perfect_x0_network_returns_the_true_frames():
+    objective = DiffusionObjective(prediction="x0")
+    _, cond, frames, task = encoded_square()
+    x0 = frames - cond[:, :, None]
+
+    class OracleX0(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.frames, self.calls = 4, 0
+
+        def forward(self, x, cond_, task_, timestep=None):
+            self.calls += 1
+            return x0
+
+    for steps in (1, 3):
+        oracle = OracleX0()
+        out = objective.sample(oracle, cond, task, steps=steps, generator=torch.Generator().manual_seed(2))
+        assert oracle.calls == steps
+        assert torch.allclose(out, frames, atol=1e-5)
+    with pytest.raises(ValueError, match="prediction"):
+        DiffusionObjective(prediction="eps")
+
+
 def test_make_objective_follows_the_config():
     assert isinstance(make_objective(ModelConfig()), RegressionObjective)
     diffusion = make_objective(ModelConfig(objective="diffusion", train_timesteps=50, part_weight=2.0))
     assert isinstance(diffusion, DiffusionObjective) and diffusion.timesteps == 50 and diffusion.part_weight == 2.0
+    x0 = make_objective(ModelConfig(objective="diffusion", prediction="x0", loss_weighting="frame"))
+    assert x0.prediction == "x0" and x0.weighting == "frame"
+    assert make_objective(ModelConfig(loss_weighting="frame")).weighting == "frame"
+    for bad in ({"loss_weighting": "all"}, {"prediction": "eps"}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            ModelConfig(**bad)
 
 
 # ----------------------------------------------------------------------------------------------------------------------

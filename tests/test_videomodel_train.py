@@ -240,6 +240,67 @@ def test_corrupt_or_mismatched_model_folders_are_clear_errors(tmp_path, regressi
 # the generators
 
 
+def test_diffusion_warm_started_from_regression_first_returns_the_regression(tmp_path, data_dir, regression_model):
+    from partflow_videomodel.objectives import make_objective
+    from partflow_videomodel.train import warm_start
+    from partflow_videomodel.unet import UNet
+
+    folder, _ = regression_model
+    reg_model, reg_config, _ = load_trained(folder)
+    config = ModelConfig(size=16, frames=4, channels=(8, 16), objective="diffusion", prediction="x0",
+                         train_timesteps=20, num_tasks=reg_config.num_tasks, task_names=reg_config.task_names)
+    net = UNet.from_config(config)
+    info = warm_start(net, config, folder)
+    assert info["init_objective"] == "regression" and info["fresh"] and all("time_mlp" in k for k in info["fresh"])
+    data = load_training_data(data_dir, reg_config, progress=False)
+    cond, task = data.cond[:3], data.task[:3]
+    with torch.no_grad():
+        expected = make_objective(reg_config).predict(reg_model, cond, task)
+        sampled = make_objective(config).sample(net.eval(), cond, task, steps=3, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(sampled, expected, atol=1e-5)                   # the noisy input is ignored at step 0
+    # a warm-started run records where it started, and it trains on from there
+    out = tmp_path / "warm"
+    result = train(config, data_dir, out, steps=4, lr=1e-3, checkpoint_every=2, progress=False, init_from=folder)
+    assert result.extra["training"]["warm_start"]["init_from"] == str(folder)
+    other = ModelConfig(size=16, frames=4, channels=(8, 8), objective="diffusion")
+    with pytest.raises(CheckpointError, match="same architecture"):
+        train(other, data_dir, tmp_path / "bad", steps=2, progress=False, init_from=folder)
+
+
+def test_video_report_measures_generators_against_the_oracle_future(tmp_path, regression_model):
+    from partflow.config import resolve_config
+    from partflow.plugins import load_plugins
+    from partflow.video_report import Generator, video_report
+
+    registry = load_plugins().registry
+    folder, _ = regression_model
+    base = {"suite": {"name": "testscene", "width": 64, "height": 48}, "segmenter": {"name": "sim-mask"}}
+    oracle = resolve_config({**base, "video_generator": {"name": "oracle-rollout", "num_frames": 16},
+                             "tracker": {"name": "oracle"}}, registry)
+    learned = resolve_config({**base, "video_generator": {"name": "regression", "checkpoint": str(folder)},
+                              "tracker": {"name": "registration"}}, registry)
+    rows = [Generator("oracle", oracle), Generator("tiny", learned)]
+    with pytest.raises(ConfigError, match="evaluation seeds"):
+        video_report(rows, registry, ["slide"], ["front"], [3, 30], tmp_path / "refused", progress=False)
+    out = tmp_path / "report"
+    results = video_report(rows, registry, ["slide", "hinge"], ["front"], [30], out, progress=False)
+    by_row = {(r["generator"], r["task"]): r for r in results["records"]}
+    assert len(by_row) == 4
+    for task in ("slide", "hinge"):
+        exact = by_row[("oracle", task)]
+        assert exact["status"] == "ok" and exact["depth_cm"] == 0.0
+        assert exact["mask_iou"] == 1.0 and exact["motion_cm"] > 1.0        # the part really moves
+        assert exact["pose_cm"] < 0.2 * exact["motion_cm"]                  # 64x48 frames: lifting is coarse
+        tiny = by_row[("tiny", task)]
+        assert tiny["frames"] == 4 and tiny["oracle_frame"] == 16 and tiny["generate_s"] > 0
+        assert tiny["depth_cm"] is not None and 0.0 <= tiny["mask_iou"] <= 1.0
+        assert tiny["status"] == "failed" or tiny["pose_cm"] >= 0.0
+        assert (out / f"grid_{task}.png").stat().st_size > 1000
+    assert results["summary"]["oracle"]["overall"]["episodes"] == 2
+    assert "| **all** | tiny |" in (out / "video_report.md").read_text()
+    assert json.loads((out / "video_report.json").read_text())["seeds"] == [30]
+
+
 def test_regression_generator_from_the_registry(suite, regression_model):
     out, _ = regression_model
     generator = build("regression", checkpoint=str(out))

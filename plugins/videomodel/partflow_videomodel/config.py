@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Any
 
 OBJECTIVES: tuple[str, ...] = ("regression", "diffusion")
+LOSS_WEIGHTINGS: tuple[str, ...] = ("union", "frame")
+PREDICTIONS: tuple[str, ...] = ("v", "x0")
 
 
 @dataclass
@@ -35,6 +37,14 @@ class ModelConfig:
     """Loss weight of the part's pixels (the union of its masks over the clip) against the others' 1."""
     train_timesteps: int = 100
     """Diffusion training timesteps (diffusion only)."""
+    loss_weighting: str = "union"
+    """Which pixels get ``part_weight``: 'union' (the part's masks over the whole clip, in every frame: a symmetric
+    loss, whose optimum under doubt about where a small part went is "nowhere") or 'frame' (each frame's own part
+    mask: an asymmetric, quantile-like loss whose optimum keeps the part wherever it is at least 1 / (1 + part_weight)
+    likely, so a small moving part does not dissolve)."""
+    prediction: str = "v"
+    """What a diffusion network predicts: 'v' (v-prediction) or 'x0' (the clean change itself; a regression network
+    is then a valid starting point, see ``init_from`` in the training config). Diffusion only."""
 
     def __post_init__(self) -> None:
         self.channels = tuple(self.channels)
@@ -66,6 +76,10 @@ class ModelConfig:
             raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         if not isinstance(self.part_weight, int | float) or not self.part_weight >= 1:
             raise ValueError(f"part_weight must be a number >= 1, got {self.part_weight!r}")
+        if self.loss_weighting not in LOSS_WEIGHTINGS:
+            raise ValueError(f"loss_weighting must be one of {', '.join(LOSS_WEIGHTINGS)}, got {self.loss_weighting!r}")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"prediction must be one of {', '.join(PREDICTIONS)}, got {self.prediction!r}")
         if self.train_timesteps < 2:
             raise ValueError(f"train_timesteps must be >= 2, got {self.train_timesteps}")
 

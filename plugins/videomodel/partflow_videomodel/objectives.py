@@ -34,8 +34,15 @@ class VideoNet(Protocol):
                  timestep: torch.Tensor | None = None) -> torch.Tensor: ...
 
 
-def part_weights(cond: torch.Tensor, frames: torch.Tensor, part_weight: float) -> torch.Tensor:
-    """(B, 1, 1, H, W) per-pixel loss weights: ``part_weight`` inside the union of the part masks over the clip, else 1."""
+def part_weights(cond: torch.Tensor, frames: torch.Tensor, part_weight: float, weighting: str = "union") -> torch.Tensor:
+    """Per-pixel loss weights, ``part_weight`` on the part's pixels and 1 elsewhere: with ``weighting = "union"``
+    (B, 1, 1, H, W), the union of the part masks over the clip (frame 0 included) in every frame; with ``"frame"``
+    (B, 1, T, H, W), each future frame's own part mask (see ``ModelConfig.loss_weighting``)."""
+    if weighting == "frame":
+        on = frames[:, MASK_CHANNEL] > 0                                              # (B, T, H, W)
+        return (1.0 + (part_weight - 1.0) * on.to(frames.dtype))[:, None]
+    if weighting != "union":
+        raise ValueError(f"weighting must be 'union' or 'frame', got {weighting!r}")
     union = (cond[:, MASK_CHANNEL] > 0) | (frames[:, MASK_CHANNEL] > 0).any(dim=1)
     return (1.0 + (part_weight - 1.0) * union.to(frames.dtype))[:, None, None]
 
@@ -59,11 +66,13 @@ class RegressionObjective:
     """Predict the change from frame 0 in one deterministic pass; weighted L1 loss."""
 
     part_weight: float = 5.0
+    weighting: str = "union"
     name = "regression"
 
     def __post_init__(self) -> None:
         if not self.part_weight >= 1:
             raise ValueError(f"part_weight must be >= 1, got {self.part_weight}")
+        part_weights(torch.zeros(1, 5, 1, 1), torch.zeros(1, 5, 1, 1, 1), self.part_weight, self.weighting)  # checks
 
     def loss(self, model: VideoNet, cond: torch.Tensor, frames: torch.Tensor, task: torch.Tensor,
              generator: torch.Generator | None = None) -> torch.Tensor:
@@ -71,7 +80,8 @@ class RegressionObjective:
         _check(cond, frames, task)
         change = frames - cond[:, :, None]
         pred = model(torch.zeros_like(frames), cond, task)
-        w = part_weights(cond, frames, self.part_weight)
+        w = part_weights(cond, frames, self.part_weight, self.weighting)
+        w = w.expand(-1, -1, frames.shape[2], -1, -1)
         return (w * (pred - change).abs()).mean() / w.mean()
 
     @torch.no_grad()
@@ -95,17 +105,23 @@ def cosine_alpha_bar(timesteps: int, s: float = 0.008, max_beta: float = 0.999) 
 
 
 class DiffusionObjective:
-    """DDPM on the change from frame 0: cosine schedule over ``timesteps`` (100) training steps, v-prediction, MSE
-    weighted like the regression; deterministic DDIM sampling (eta = 0) with any number of steps."""
+    """DDPM on the change from frame 0: cosine schedule over ``timesteps`` (100) training steps, v-prediction (or
+    x0-prediction, ``prediction = "x0"``), MSE weighted like the regression; deterministic DDIM sampling (eta = 0) with
+    any number of steps."""
 
     name = "diffusion"
 
-    def __init__(self, timesteps: int = 100, part_weight: float = 5.0) -> None:
+    def __init__(self, timesteps: int = 100, part_weight: float = 5.0, weighting: str = "union",
+                 prediction: str = "v") -> None:
         if timesteps < 2:
             raise ValueError(f"timesteps must be >= 2, got {timesteps}")
         if not part_weight >= 1:
             raise ValueError(f"part_weight must be >= 1, got {part_weight}")
+        if prediction not in ("v", "x0"):
+            raise ValueError(f"prediction must be 'v' or 'x0', got {prediction!r}")
         self.timesteps, self.part_weight = int(timesteps), float(part_weight)
+        self.weighting, self.prediction = weighting, prediction
+        part_weights(torch.zeros(1, 5, 1, 1), torch.zeros(1, 5, 1, 1, 1), self.part_weight, self.weighting)  # checks
         self.alpha_bar = cosine_alpha_bar(self.timesteps)
 
     def _coefficients(self, t: torch.Tensor, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -121,15 +137,24 @@ class DiffusionObjective:
 
     def loss(self, model: VideoNet, cond: torch.Tensor, frames: torch.Tensor, task: torch.Tensor,
              generator: torch.Generator | None = None) -> torch.Tensor:
-        """Weighted mean squared error of the predicted v at uniformly drawn timesteps (``generator`` draws t and noise)."""
+        """Weighted mean squared error of the predicted v (or x0) at uniformly drawn timesteps (``generator`` draws t
+        and noise)."""
         _check(cond, frames, task)
         x0 = frames - cond[:, :, None]
         t = torch.randint(0, self.timesteps, (x0.shape[0],), generator=generator, device=x0.device)
         noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
         x_t, v = self.q_sample(x0, t, noise)
         pred = model(x_t, cond, task, t)
-        w = part_weights(cond, frames, self.part_weight)
-        return (w * (pred - v) ** 2).mean() / w.mean()
+        target = x0 if self.prediction == "x0" else v
+        w = part_weights(cond, frames, self.part_weight, self.weighting).expand(-1, -1, frames.shape[2], -1, -1)
+        return (w * (pred - target) ** 2).mean() / w.mean()
+
+    def clean_estimate(self, model_out: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The network's estimate of the clean change x0 from its output at ``x`` (x_t) and timesteps ``t``."""
+        if self.prediction == "x0":
+            return model_out
+        a, sigma = self._coefficients(t, x)
+        return a * x - sigma * model_out
 
     def schedule(self, steps: int) -> list[int]:
         """The DDIM timesteps, evenly spaced from ``timesteps - 1`` down to 0 (``steps`` of them, at most ``timesteps``)."""
@@ -155,8 +180,7 @@ class DiffusionObjective:
         for i, step in enumerate(ts):
             t = torch.full((shape[0],), step, dtype=torch.long, device=cond.device)
             a, sigma = self._coefficients(t, x)
-            v = model(x, cond, task, t)
-            x0 = torch.maximum(torch.minimum(a * x - sigma * v, hi), lo)
+            x0 = torch.maximum(torch.minimum(self.clean_estimate(model(x, cond, task, t), x, t), hi), lo)
             if i + 1 < len(ts):
                 eps = (x - a * x0) / sigma
                 a_next, sigma_next = self._coefficients(torch.full_like(t, ts[i + 1]), x)
@@ -175,8 +199,9 @@ Objective = RegressionObjective | DiffusionObjective
 def make_objective(config: ModelConfig) -> Objective:
     """The objective a :class:`~partflow_videomodel.config.ModelConfig` names."""
     if config.objective == "regression":
-        return RegressionObjective(part_weight=config.part_weight)
-    return DiffusionObjective(timesteps=config.train_timesteps, part_weight=config.part_weight)
+        return RegressionObjective(part_weight=config.part_weight, weighting=config.loss_weighting)
+    return DiffusionObjective(timesteps=config.train_timesteps, part_weight=config.part_weight,
+                              weighting=config.loss_weighting, prediction=config.prediction)
 
 
 def decode_batch(x: torch.Tensor, codecs: Sequence[ChannelCodec], saturation: float = 1.0) -> list[Frames]:

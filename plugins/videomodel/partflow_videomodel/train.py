@@ -166,7 +166,11 @@ def _resume(path: Path, state: dict[str, Any], config: ModelConfig, train_args: 
             optimizer: torch.optim.Optimizer) -> None:
     """Check that ``state`` belongs to this run and load it into the model, its EMA copy and the optimiser."""
     hint = "; train into another --out folder, or delete it to start over"
-    diff = _differences(state["config"], config.to_dict())
+    try:  # a checkpoint written before a config field existed holds that field's default
+        saved = ModelConfig.from_dict(state["config"]).to_dict()
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: its model config is not valid here ({exc}){hint}") from exc
+    diff = _differences(saved, config.to_dict())
     if diff:
         raise CheckpointError(f"{path}: written for another model config ({'; '.join(diff)}){hint}")
     diff = _differences(state["train_args"], train_args)
@@ -189,6 +193,52 @@ def _resume(path: Path, state: dict[str, Any], config: ModelConfig, train_args: 
         optimizer.load_state_dict(state["optimizer"])
     except (ValueError, KeyError, RuntimeError) as exc:
         raise CheckpointError(f"{path}: the optimiser state does not fit the model ({exc}){hint}") from exc
+
+
+def warm_start(model: torch.nn.Module, config: ModelConfig, folder: str | Path) -> dict[str, Any]:
+    """Load the trained model in ``folder`` (``model.safetensors`` + ``config.json``) into ``model`` as its starting
+    weights; returns what was loaded, for the training log.
+
+    The architecture (size, frames, channels, task names) must match. A regression model may start a diffusion model:
+    the diffusion network's extra timestep MLP starts with a zero output layer, and the stem's weights on the noisy
+    input ``x_t`` (which a regression network always sees as zeros, so never learned) start at zero, so that at step 0
+    the diffusion network returns the regression's prediction at every timestep — with ``prediction = "x0"`` exactly
+    the clean change a diffusion network must estimate — and training then teaches it to use ``x_t``.
+    """
+    from safetensors.torch import load_file
+
+    from partflow_videomodel.checkpoint import read_config
+
+    folder = Path(folder)
+    source_config, _ = read_config(folder)
+    keys = ("size", "frames", "channels", "num_tasks", "task_names")
+    mismatch = [f"{k}: {getattr(source_config, k)!r} there, {getattr(config, k)!r} here" for k in keys
+                if getattr(source_config, k) != getattr(config, k)]
+    if mismatch:
+        raise CheckpointError(f"{folder}: init_from needs a model of the same architecture and tasks "
+                              f"({'; '.join(mismatch)})")
+    try:
+        state = load_file(str(folder / WEIGHTS_FILE))
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise CheckpointError(f"{folder / WEIGHTS_FILE}: cannot read the weights to start from ({exc})") from exc
+    own = model.state_dict()
+    shared = {k: v for k, v in state.items() if k in own}
+    check_state_dict(f"{folder / WEIGHTS_FILE} (init_from)", {k: own[k] for k in shared}, shared)
+    unknown = sorted(set(state) - set(own))
+    if unknown:
+        raise CheckpointError(f"{folder / WEIGHTS_FILE}: holds weights this network lacks ({', '.join(unknown[:3])})")
+    fresh = sorted(set(own) - set(state))
+    with torch.no_grad():
+        model.load_state_dict(shared, strict=False)
+        time_mlp = getattr(model, "time_mlp", None)
+        if source_config.objective == "regression" and config.objective == "diffusion":
+            model.stem.weight[:, :model.frame_channels].zero_()          # the x_t input: never trained
+            if time_mlp is not None:
+                time_mlp[-1].weight.zero_()
+                time_mlp[-1].bias.zero_()
+    source_training = read_config(folder)[1].get("training") or {}
+    return {"init_from": str(folder), "init_objective": source_config.objective, "loaded": len(shared),
+            "fresh": fresh, "init_training": source_training}
 
 
 def _plot_loss(history: list[float], path: Path, title: str) -> None:
@@ -224,14 +274,16 @@ def _plot_loss(history: list[float], path: Path, title: str) -> None:
 def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps: int, batch_size: int = 4,
           lr: float = 3e-4, ema: float = 0.995, checkpoint_every: int = 100, seed: int | None = None,
           device: str | torch.device | None = None, progress: bool = True, crop_margin: float = CROP_MARGIN,
-          on_step: Callable[[int, float], None] | None = None) -> TrainResult:
+          on_step: Callable[[int, float], None] | None = None, init_from: str | Path | None = None) -> TrainResult:
     """Train ``config``'s network on the clips under ``data_dir`` for ``steps`` steps in all, into ``out_dir``.
 
     ``config.task_names`` empty trains on every task found (the written config names them); ``config.objective`` picks
     regression or diffusion. ``seed`` (default ``config.seed``) seeds the initialisation, the batches and the noise;
     ``device`` ``None`` is CUDA when available, else the CPU; ``crop_margin`` scales the crop side over the part's
     largest extent; ``on_step(step, loss)`` is called after every step (an exception there stops the run, leaving the
-    last checkpoint). If ``out_dir`` holds a training checkpoint of the same model, arguments and data, training
+    last checkpoint); ``init_from`` names a trained model folder whose weights a fresh run starts from
+    (:func:`warm_start`; its training time is not counted in this run's wall time, but recorded beside it). If
+    ``out_dir`` holds a training checkpoint of the same model, arguments and data, training
     continues from its step (a checkpoint at or past ``steps`` only rewrites the final outputs). See the module for
     what is written.
     """
@@ -252,12 +304,16 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
     ema_model = copy.deepcopy(model).eval()
     for p in ema_model.parameters():
         p.requires_grad_(False)
+    init = warm_start(model, config, init_from) if init_from else None
+    ema_model.load_state_dict(model.state_dict())
     optimizer = torch.optim.AdamW(model.parameters(), lr=lr)
     objective = make_objective(config)
     batch_rng = np.random.default_rng(config.seed)
     noise_gen = torch.Generator(device=dev).manual_seed(config.seed)
 
     train_args = {"batch_size": batch_size, "lr": float(lr), "ema": float(ema), "seed": config.seed}
+    if init_from:
+        train_args["init_from"] = str(init_from)
     fingerprint = _fingerprint(data)
     ckpt_path = out_dir / TRAIN_CHECKPOINT
     start, history, elapsed_before, resumes = 0, [], 0.0, []
@@ -325,6 +381,8 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
                 "steps_per_s": round((step - start) / session, 3) if session > 0 and step > start else None,
                 "final_loss": history[-1] if history else None, "final_loss_mean50": float(np.mean(tail)) if history else None,
                 "resumed_at": resumes, "parameters": count_parameters(model)}
+    if init is not None:
+        training["warm_start"] = init
     extra = {"format": "partflow-videomodel", "tasks": data.sentences, "crop_sides": data.crop_sides,
              "crop_margin": data.margin, "crop_border": CROP_BORDER, "image_sizes": data.image_sizes,
              "data": data.summary(), "training": training}

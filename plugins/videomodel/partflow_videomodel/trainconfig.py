@@ -10,7 +10,9 @@ frames = 8                     # future frames T (taken evenly from each clip's 
 channels = [32, 64, 128]       # U-Net level widths
 depth_scale = 0.3              # metres either side of the frame-0 part depth that the depth channel resolves
 part_weight = 5.0              # loss weight of the part's pixels
+loss_weighting = "union"       # which pixels are the part's: "union" (over the clip) or "frame" (each frame's own mask)
 train_timesteps = 100          # diffusion only
+prediction = "v"               # diffusion only: "v" or "x0" (what the network predicts)
 seed = 0                       # weights, batches and noise
 task_names = []                # tasks to train on; empty: every task in --data
 
@@ -22,6 +24,7 @@ ema = 0.995                    # EMA decay of the weights inference uses
 checkpoint_every = 100         # steps between training checkpoints
 device = "auto"                # auto (CUDA when available), cpu, cuda, cuda:N
 crop_margin = 1.1              # crop side = this x the part's largest extent per task x camera
+init_from = ""                 # a trained model folder to start from (same architecture and tasks); "" = from scratch
 ```
 
 Overrides (``--set``) are ``section.key=value`` (``model.size=32``, ``train.lr=1e-3``, ``video_generator.name=diffusion``)
@@ -54,8 +57,11 @@ class TrainArgs:
     checkpoint_every: int = 100
     device: str = "auto"
     crop_margin: float = 1.1
+    init_from: str = ""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.init_from, str):
+            raise ConfigError(f"train.init_from must be a model folder path (a string), got {self.init_from!r}")
         for key in ("steps", "batch_size", "checkpoint_every"):
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
