@@ -319,6 +319,22 @@ def test_ddim_with_a_perfect_x0_network_returns_the_true_frames():
         DiffusionObjective(prediction="eps")
 
 
+@pytest.mark.parametrize("objective", [RegressionObjective(target="frames"),
+                                       DiffusionObjective(prediction="x0", target="frames")])
+def test_whole_frame_targets_are_the_frames_themselves(objective):
+    _, cond, frames, task = encoded_square()
+
+    class Perfect(torch.nn.Module):                                        # returns the whole future frames
+        frames = 4
+
+        def forward(self, x, cond_, task_, timestep=None):
+            return frames
+
+    assert objective.loss(Perfect(), cond, frames, task, generator=torch.Generator().manual_seed(0)).item() < 1e-10
+    out = objective.generate(Perfect(), cond, task, steps=2, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(out, frames, atol=1e-5)
+
+
 def test_make_objective_follows_the_config():
     assert isinstance(make_objective(ModelConfig()), RegressionObjective)
     diffusion = make_objective(ModelConfig(objective="diffusion", train_timesteps=50, part_weight=2.0))
@@ -326,7 +342,8 @@ def test_make_objective_follows_the_config():
     x0 = make_objective(ModelConfig(objective="diffusion", prediction="x0", loss_weighting="frame"))
     assert x0.prediction == "x0" and x0.weighting == "frame"
     assert make_objective(ModelConfig(loss_weighting="frame")).weighting == "frame"
-    for bad in ({"loss_weighting": "all"}, {"prediction": "eps"}):
+    assert make_objective(ModelConfig(target="frames")).target == "frames"
+    for bad in ({"loss_weighting": "all"}, {"prediction": "eps"}, {"view": "robot"}, {"target": "flow"}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             ModelConfig(**bad)
 

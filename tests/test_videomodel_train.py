@@ -113,6 +113,12 @@ def test_training_examples_and_crop_sides(data_dir):
     assert load_training_data(data_dir, TINY).summary()["per_task_camera"]["slide"] == {"front": 2, "side": 2}
 
 
+def test_a_scene_view_crops_the_whole_frame(data_dir):
+    data = load_training_data(data_dir, ModelConfig(size=16, frames=4, channels=(8, 16), view="scene"))
+    assert {side for cams in data.crop_sides.values() for side in cams.values()} == {64}     # 64x48 frames
+    assert data.cond.shape[-2:] == (16, 16)
+
+
 def test_bad_datasets_are_clear_errors(tmp_path, data_dir):
     with pytest.raises(DatasetError, match="does not exist"):
         load_training_data(tmp_path / "nowhere", TINY)

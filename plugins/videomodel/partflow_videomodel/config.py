@@ -11,6 +11,8 @@ from typing import Any
 OBJECTIVES: tuple[str, ...] = ("regression", "diffusion")
 LOSS_WEIGHTINGS: tuple[str, ...] = ("union", "frame")
 PREDICTIONS: tuple[str, ...] = ("v", "x0")
+VIEWS: tuple[str, ...] = ("part", "scene")
+TARGETS: tuple[str, ...] = ("change", "frames")
 
 
 @dataclass
@@ -42,6 +44,13 @@ class ModelConfig:
     loss, whose optimum under doubt about where a small part went is "nowhere") or 'frame' (each frame's own part
     mask: an asymmetric, quantile-like loss whose optimum keeps the part wherever it is at least 1 / (1 + part_weight)
     likely, so a small moving part does not dissolve)."""
+    view: str = "part"
+    """What the network sees: 'part' (a square crop around the frame-0 part, its side per task x camera from the part's
+    extent over the training clips) or 'scene' (the whole frame: a box of the image's longer side, resized to ``size``;
+    the design ablation)."""
+    target: str = "change"
+    """What the network predicts: 'change' (each future frame minus frame 0: the static scene costs nothing) or
+    'frames' (the future frames themselves; the design ablation)."""
     prediction: str = "v"
     """What a diffusion network predicts: 'v' (v-prediction) or 'x0' (the clean change itself; a regression network
     is then a valid starting point, see ``init_from`` in the training config). Diffusion only."""
@@ -78,6 +87,10 @@ class ModelConfig:
             raise ValueError(f"part_weight must be a number >= 1, got {self.part_weight!r}")
         if self.loss_weighting not in LOSS_WEIGHTINGS:
             raise ValueError(f"loss_weighting must be one of {', '.join(LOSS_WEIGHTINGS)}, got {self.loss_weighting!r}")
+        if self.view not in VIEWS:
+            raise ValueError(f"view must be one of {', '.join(VIEWS)}, got {self.view!r}")
+        if self.target not in TARGETS:
+            raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
         if self.prediction not in PREDICTIONS:
             raise ValueError(f"prediction must be one of {', '.join(PREDICTIONS)}, got {self.prediction!r}")
         if self.train_timesteps < 2:

@@ -221,6 +221,8 @@ def load_training_data(data_dir: str | Path, config: ModelConfig, *, sides: Crop
         if missing:
             raise DatasetError(f"{data_dir}: no usable clips of task(s) {', '.join(missing)}")
         measured = crop_sides(masks_by_clip, margin)
+        if config.view == "scene":                                     # the whole frame: the image's longer side
+            measured = {t: {c: max(image_sizes[t][c]) for c in cams} for t, cams in measured.items()}
         del masks_by_clip
         if sides is not None:
             absent = [f"{i.task}/{i.camera}" for i in infos if i.camera not in sides.get(i.task, {})]

@@ -7,6 +7,8 @@ return frames (``cond + change``, clipped to [-1, 1]) that :meth:`ChannelCodec.d
 <partflow_videomodel.normalize.ChannelCodec.decode>` (or :func:`decode_batch`) maps back to uint8 RGB, depth in metres
 and a bool mask.
 
+``target = "frames"`` (the design ablation) makes both predict the future frames themselves instead of the change.
+
 Shapes: ``cond`` (B, 5, H, W) frame 0, ``frames`` (B, 5, T, H, W) the future frames, ``task`` (B,) long.
 """
 
@@ -67,18 +69,21 @@ class RegressionObjective:
 
     part_weight: float = 5.0
     weighting: str = "union"
+    target: str = "change"
     name = "regression"
 
     def __post_init__(self) -> None:
         if not self.part_weight >= 1:
             raise ValueError(f"part_weight must be >= 1, got {self.part_weight}")
+        if self.target not in ("change", "frames"):
+            raise ValueError(f"target must be 'change' or 'frames', got {self.target!r}")
         part_weights(torch.zeros(1, 5, 1, 1), torch.zeros(1, 5, 1, 1, 1), self.part_weight, self.weighting)  # checks
 
     def loss(self, model: VideoNet, cond: torch.Tensor, frames: torch.Tensor, task: torch.Tensor,
              generator: torch.Generator | None = None) -> torch.Tensor:
         """Weighted mean absolute error of the predicted change (``generator`` is unused; it keeps the signature)."""
         _check(cond, frames, task)
-        change = frames - cond[:, :, None]
+        change = frames if self.target == "frames" else frames - cond[:, :, None]
         pred = model(torch.zeros_like(frames), cond, task)
         w = part_weights(cond, frames, self.part_weight, self.weighting)
         w = w.expand(-1, -1, frames.shape[2], -1, -1)
@@ -88,8 +93,8 @@ class RegressionObjective:
     def predict(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
         """The future frames (B, 5, T, H, W): frame 0 plus the predicted change, clipped to [-1, 1]."""
         _check(cond, None, task)
-        change = model(cond.new_zeros(_future_shape(model, cond)), cond, task)
-        return (cond[:, :, None] + change).clamp(-1.0, 1.0)
+        out = model(cond.new_zeros(_future_shape(model, cond)), cond, task)
+        return (out if self.target == "frames" else cond[:, :, None] + out).clamp(-1.0, 1.0)
 
     def generate(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor, **_: object) -> torch.Tensor:
         """:meth:`predict` (sampling options are ignored): the common entry point of both objectives."""
@@ -112,15 +117,17 @@ class DiffusionObjective:
     name = "diffusion"
 
     def __init__(self, timesteps: int = 100, part_weight: float = 5.0, weighting: str = "union",
-                 prediction: str = "v") -> None:
+                 prediction: str = "v", target: str = "change") -> None:
         if timesteps < 2:
             raise ValueError(f"timesteps must be >= 2, got {timesteps}")
         if not part_weight >= 1:
             raise ValueError(f"part_weight must be >= 1, got {part_weight}")
         if prediction not in ("v", "x0"):
             raise ValueError(f"prediction must be 'v' or 'x0', got {prediction!r}")
+        if target not in ("change", "frames"):
+            raise ValueError(f"target must be 'change' or 'frames', got {target!r}")
         self.timesteps, self.part_weight = int(timesteps), float(part_weight)
-        self.weighting, self.prediction = weighting, prediction
+        self.weighting, self.prediction, self.target = weighting, prediction, target
         part_weights(torch.zeros(1, 5, 1, 1), torch.zeros(1, 5, 1, 1, 1), self.part_weight, self.weighting)  # checks
         self.alpha_bar = cosine_alpha_bar(self.timesteps)
 
@@ -140,14 +147,14 @@ class DiffusionObjective:
         """Weighted mean squared error of the predicted v (or x0) at uniformly drawn timesteps (``generator`` draws t
         and noise)."""
         _check(cond, frames, task)
-        x0 = frames - cond[:, :, None]
+        x0 = frames if self.target == "frames" else frames - cond[:, :, None]
         t = torch.randint(0, self.timesteps, (x0.shape[0],), generator=generator, device=x0.device)
         noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
         x_t, v = self.q_sample(x0, t, noise)
         pred = model(x_t, cond, task, t)
-        target = x0 if self.prediction == "x0" else v
+        goal = x0 if self.prediction == "x0" else v
         w = part_weights(cond, frames, self.part_weight, self.weighting).expand(-1, -1, frames.shape[2], -1, -1)
-        return (w * (pred - target) ** 2).mean() / w.mean()
+        return (w * (pred - goal) ** 2).mean() / w.mean()
 
     def clean_estimate(self, model_out: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """The network's estimate of the clean change x0 from its output at ``x`` (x_t) and timesteps ``t``."""
@@ -173,7 +180,8 @@ class DiffusionObjective:
         """
         _check(cond, None, task)
         shape = _future_shape(model, cond)
-        lo, hi = (-1.0 - cond)[:, :, None], (1.0 - cond)[:, :, None]
+        base = torch.zeros_like(cond) if self.target == "frames" else cond
+        lo, hi = (-1.0 - base)[:, :, None], (1.0 - base)[:, :, None]
         x = torch.randn(shape, generator=generator, dtype=cond.dtype, device=cond.device)
         ts = self.schedule(steps)
         x0 = x
@@ -185,7 +193,7 @@ class DiffusionObjective:
                 eps = (x - a * x0) / sigma
                 a_next, sigma_next = self._coefficients(torch.full_like(t, ts[i + 1]), x)
                 x = a_next * x0 + sigma_next * eps
-        return cond[:, :, None] + x0
+        return base[:, :, None] + x0
 
     def generate(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor, steps: int = 10,
                  generator: torch.Generator | None = None) -> torch.Tensor:
@@ -199,9 +207,10 @@ Objective = RegressionObjective | DiffusionObjective
 def make_objective(config: ModelConfig) -> Objective:
     """The objective a :class:`~partflow_videomodel.config.ModelConfig` names."""
     if config.objective == "regression":
-        return RegressionObjective(part_weight=config.part_weight, weighting=config.loss_weighting)
+        return RegressionObjective(part_weight=config.part_weight, weighting=config.loss_weighting,
+                                   target=config.target)
     return DiffusionObjective(timesteps=config.train_timesteps, part_weight=config.part_weight,
-                              weighting=config.loss_weighting, prediction=config.prediction)
+                              weighting=config.loss_weighting, prediction=config.prediction, target=config.target)
 
 
 def decode_batch(x: torch.Tensor, codecs: Sequence[ChannelCodec], saturation: float = 1.0) -> list[Frames]:
