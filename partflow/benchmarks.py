@@ -57,7 +57,35 @@ def render(results_dir: Path, out: Path) -> str:
             lines.append(f"| {name} | " + " | ".join(cells) + f" | {'-' if over is None else f'{over:.3f}'} |")
         lines.append("")
     lines += _training_rows(runs)
+    lines += _video_report_rows(Path(results_dir))
     return "\n".join(lines) + "\n"
+
+
+def _video_report_rows(results_dir: Path) -> list[str]:
+    """The overall rows of every ``partflow video-report`` output under ``results_dir`` (``*/video_report.json``)."""
+    lines: list[str] = []
+    for path in sorted(results_dir.glob("*/video_report.json")):
+        try:
+            report = json.loads(path.read_text())
+            summary, seeds = report["summary"], report["seeds"]
+        except (OSError, ValueError, KeyError):
+            continue
+        if not lines:
+            lines += ["## Generated futures against the oracle future (no robot)", "",
+                      "`partflow video-report` on held-out seeds: medians over task x camera x seed of the part's pose "
+                      "error at the last generated frame, the depth error on the part and the mask IoU; failed: no "
+                      "plan could be read from the video.", ""]
+        lines += [f"[{path.parent.name}]({path.parent / 'video_report.md'}), seeds {seeds[0]}-{seeds[-1]}, "
+                  f"tasks {', '.join(report.get('tasks', []))}:", "",
+                  "| generator | episodes | pose cm | pose deg | depth cm | mask IoU | failed | generate s |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for label, entry in summary.items():
+            o = entry["overall"]
+            lines.append(f"| {label} | {o['episodes']} | {_num(o['pose_cm_median'])} | {_num(o['pose_deg_median'])} | "
+                         f"{_num(o['depth_cm_median'])} | {_num(o['mask_iou_median'], 2)} | {_share(o['failed'])} | "
+                         f"{_num(o['generate_s_median'], 2)} |")
+        lines.append("")
+    return lines
 
 
 def _training_rows(runs: list[Path]) -> list[str]:
@@ -104,3 +132,11 @@ def _training_chain(train: dict) -> tuple[int | str, float, str]:
 def write_benchmarks(results_dir: Path, out: Path) -> Path:
     atomic_write_text(Path(out), render(Path(results_dir), Path(out)))
     return Path(out)
+
+
+def _num(value: float | None, digits: int = 1) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _share(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.0f}%"

@@ -39,3 +39,17 @@ def test_a_warm_started_checkpoint_counts_every_training_run(tmp_path):
     cells = [cell.strip() for cell in row.split("|")]
     assert cells[4:7] == ["1300", "165", "30.0"]
     assert cells[7] == "300 steps (10.0 min) after 1000 steps (20.0 min)"
+
+
+def test_video_reports_are_listed_with_their_overall_rows(tmp_path):
+    import json
+
+    folder = tmp_path / "results" / "video-report"
+    folder.mkdir(parents=True)
+    overall = {"episodes": 33, "pose_cm_median": 4.25, "pose_deg_median": 7.0, "depth_cm_median": 1.5,
+               "mask_iou_median": 0.61, "failed": 0.25, "generate_s_median": 0.5}
+    (folder / "video_report.json").write_text(json.dumps({"seeds": [30, 31], "tasks": ["door-open"],
+                                                          "summary": {"regression": {"overall": overall}}}))
+    text = render(tmp_path / "results", tmp_path / "BENCHMARKS.md")
+    assert "| regression | 33 | 4.2 | 7.0 | 1.5 | 0.61 | 25% | 0.50 |" in text
+    assert "seeds 30-31, tasks door-open" in text

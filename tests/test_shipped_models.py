@@ -1,4 +1,4 @@
-"""The shipped video-model checkpoint loads and generates a full-frame RGBD future on a Meta-World observation."""
+"""The shipped video-model checkpoints load and generate full-frame RGBD futures on a Meta-World observation."""
 
 from __future__ import annotations
 
@@ -10,12 +10,14 @@ import pytest
 pytest.importorskip("metaworld")
 pytest.importorskip("torch")
 
-CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "metaworld-regression"
+CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 
 
-def test_the_shipped_regression_model_generates_a_full_frame_future(registry, one_torch_thread):
-    assert (CHECKPOINT / "model.safetensors").stat().st_size < 20 * 2**20  # the issue's size bound per file
-    generator = registry.get("video_generator", "regression").build({"checkpoint": str(CHECKPOINT)})
+@pytest.mark.parametrize("kind, params", [("regression", {}), ("diffusion", {"ddim_steps": 4})])
+def test_the_shipped_models_generate_a_full_frame_future(registry, one_torch_thread, kind, params):
+    folder = CHECKPOINTS / f"metaworld-{kind}"
+    assert (folder / "model.safetensors").stat().st_size < 20 * 2**20  # the issue's size bound per file
+    generator = registry.get("video_generator", kind).build({"checkpoint": str(folder), **params})
     segmenter = registry.get("segmenter", "sim-mask").build()
     scene = registry.get("suite", "metaworld").build().make_scene("door-open")
     try:
@@ -26,8 +28,8 @@ def test_the_shipped_regression_model_generates_a_full_frame_future(registry, on
         video = generator.generate(observation, scene.task, mask)
     finally:
         scene.close()
-    assert not video.oracle and "regression" in video.source
+    assert not video.oracle and kind in video.source
     assert video.rgb.shape[1:3] == observation.shape and video.num_frames == 9
     np.testing.assert_array_equal(video.rgb[0], observation.rgb)
     assert video.masks is not None and video.masks[0].sum() == mask.mask.sum()
-    assert video.masks[1].any()  # the first predicted frame still holds the part
+    assert video.masks[1].any() and video.masks[-1].any()  # the part is still there at the first and the last frame
