@@ -326,7 +326,8 @@ def save_grid(path: Path, title: str, oracle: RGBDVideo, rows: dict[str, RGBDVid
     y0, y1, x0, x1 = _box([oracle, *rows.values()], oracle.rgb.shape[1:3])
     all_rows = {"oracle (simulator)": oracle, **rows}
     ncols = columns + 1
-    fig, axes = plt.subplots(len(all_rows), ncols, figsize=(2.0 * ncols, 2.0 * len(all_rows) + 0.4), squeeze=False)
+    fig, axes = plt.subplots(len(all_rows), ncols, figsize=(1.7 * ncols, 1.8 * len(all_rows) + 0.4), squeeze=False,
+                             dpi=72)                                    # small PNGs: they are committed with results
     for r, (label, video) in enumerate(all_rows.items()):
         n = video.num_frames - 1
         picks = [0] + [int(round(n * (i + 1) / (columns - 1))) for i in range(columns - 1)]
