@@ -48,13 +48,14 @@ def render(results_dir: Path, out: Path) -> str:
             cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
             lines.append(f"| {ref_name} (published) | - | " + " | ".join(cells) + f" | {ref.get('overall', 0):.1f} |")
         lines += ["", "Median seconds per plan by stage:", "", "| run | " + " | ".join(
-            sorted({k for _, _, s in entries for k in s["median_stage_s"]})) + " | overhead (all but generate, execute) |"]
+            sorted({k for _, _, s in entries for k in s["median_stage_s"]})) + " | overhead (all but generate, execute) | "
+            "plan time (all but execute) |"]
         stages = sorted({k for _, _, s in entries for k in s["median_stage_s"]})
-        lines.append("|" + "---|" * (len(stages) + 2))
+        lines.append("|" + "---|" * (len(stages) + 3))
         for name, _, s in entries:
             cells = [f"{s['median_stage_s'][k]:.3f}" if k in s["median_stage_s"] else "-" for k in stages]
-            over = s["median_planning_overhead_s"]
-            lines.append(f"| {name} | " + " | ".join(cells) + f" | {'-' if over is None else f'{over:.3f}'} |")
+            lines.append(f"| {name} | " + " | ".join(cells) + f" | {_num(s['median_planning_overhead_s'], 3)} | "
+                         f"{_num(s['median_plan_s'], 3)} |")
         lines.append("")
     lines += _training_rows(runs)
     lines += _video_report_rows(Path(results_dir))

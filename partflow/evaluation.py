@@ -212,6 +212,7 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     stages = sorted({k for p in plans for k in p})
     median_stage = {s: statistics.median([p[s] for p in plans if s in p]) for s in stages}
     overhead = [sum(v for k, v in p.items() if not any(x in k for x in PERCEPTION_EXCLUDED)) for p in plans]
+    plan_time = [sum(v for k, v in p.items() if "execute" not in k) for p in plans]
     return {
         "episodes": len(episodes),
         "successes": sum(bool(e["success"]) for e in episodes),
@@ -222,6 +223,7 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "plans": len(plans),
         "median_stage_s": median_stage,
         "median_planning_overhead_s": statistics.median(overhead) if overhead else None,
+        "median_plan_s": statistics.median(plan_time) if plan_time else None,
         "median_replans": statistics.median([e["replans"] for e in episodes]) if episodes else None,
         "median_steps": statistics.median([e["steps"] for e in episodes]) if episodes else None,
     }
@@ -270,6 +272,8 @@ def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict
               "", "Median planning overhead per plan (all stages but video generation and execution): "
               + (f"{summary['median_planning_overhead_s']:.3f} s" if summary["median_planning_overhead_s"] is not None
                  else "n/a"),
+              "Median plan time per plan (every stage but execution, video generation included): "
+              + (f"{summary['median_plan_s']:.3f} s" if summary.get("median_plan_s") is not None else "n/a"),
               f"Median replans per episode: {summary['median_replans']}; median environment steps: "
               f"{summary['median_steps']}.", ""]
     return "\n".join(lines)

@@ -53,3 +53,15 @@ def test_video_reports_are_listed_with_their_overall_rows(tmp_path):
     text = render(tmp_path / "results", tmp_path / "BENCHMARKS.md")
     assert "| regression | 33 | 4.2 | 7.0 | 1.5 | 0.61 | 25% | 0.50 |" in text
     assert "seeds 30-31, tasks door-open" in text
+
+
+def test_plan_time_counts_every_stage_but_execution():
+    from partflow.evaluation import summarise
+
+    def episode(*plans):
+        return {"task": "t", "camera": "c", "success": True, "replans": 0, "steps": 1, "plan_timings": list(plans)}
+
+    summary = summarise([episode({"generate": 1.0, "track": 0.5, "execute": 9.0}),
+                         episode({"generate": 2.0, "track": 1.0, "execute": 0.1}, {"generate": 4.0, "execute": 1.0})])
+    assert summary["median_plan_s"] == 3.0                   # plans of 1.5, 3.0 and 4.0 s
+    assert summary["median_planning_overhead_s"] == 0.5      # 0.5, 1.0 and 0.0 s without generate
