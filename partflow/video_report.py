@@ -46,8 +46,8 @@ ORACLE_FRAMES = 16
 """Future frames of the oracle video; a generator's frame k of N is compared with oracle frame round(k 16 / N)."""
 
 
-class _FixedMask(Segmenter):
-    """Returns the mask it was given."""
+class FixedSegmenter(Segmenter):
+    """Returns the mask it was given (so that several trackers or videos are measured on one mask)."""
 
     def __init__(self, mask: PartMask) -> None:
         super().__init__()
@@ -57,7 +57,7 @@ class _FixedMask(Segmenter):
         return self.mask
 
 
-class _FixedVideo(VideoGenerator):
+class FixedVideo(VideoGenerator):
     """Returns the video it was given (the planner then only tracks and fits)."""
 
     def __init__(self, video: RGBDVideo) -> None:
@@ -110,7 +110,7 @@ def measure(observation: Observation, task: str, mask: PartMask, oracle: RGBDVid
                                        mask.mask), axis=0)
     record["motion_cm"], record["motion_deg"] = (100.0 * pose_error(np.eye(4), truth, centre)[0],
                                                  pose_error(np.eye(4), truth, centre)[1])
-    solver = Planner(_FixedMask(mask), _FixedVideo(video), planner.tracker, options=planner.options)
+    solver = Planner(FixedSegmenter(mask), FixedVideo(video), planner.tracker, options=planner.options)
     try:
         plan = solver.plan(observation, task)
     except PartflowError as exc:

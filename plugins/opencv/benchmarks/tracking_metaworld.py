@@ -34,11 +34,12 @@ import numpy as np  # noqa: E402
 from partflow.errors import PartflowError  # noqa: E402
 from partflow.geometry.camera import depth_to_points  # noqa: E402
 from partflow.geometry.rigid import pose_error  # noqa: E402
-from partflow.interfaces import Segmenter, Tracker, VideoGenerator  # noqa: E402
+from partflow.interfaces import Tracker  # noqa: E402
 from partflow.params import parse_value  # noqa: E402
 from partflow.planner import Planner, PlannerOptions  # noqa: E402
 from partflow.plugins import load_plugins  # noqa: E402
 from partflow.types import CameraIntrinsics, Observation, PartMask, RGBDVideo, Tracks  # noqa: E402
+from partflow.video_report import FixedSegmenter, FixedVideo  # noqa: E402
 
 TASKS = ("door-open", "door-close", "basketball", "shelf-place", "button-press", "button-press-topdown", "faucet-close",
          "faucet-open", "handle-press", "hammer", "assembly")
@@ -49,28 +50,6 @@ GOOD_CM, GOOD_DEG = 3.0, 10.0
 
 # ----------------------------------------------------------------------------------------------------------------------
 # fixed inputs: every tracker sees the same mask and video
-
-
-class _FixedSegmenter(Segmenter):
-    """Returns a mask computed once."""
-
-    def __init__(self, mask: PartMask) -> None:
-        super().__init__()
-        self.mask = mask
-
-    def segment(self, observation: Observation, task: str) -> PartMask:
-        return self.mask
-
-
-class _FixedVideo(VideoGenerator):
-    """Returns a video generated once."""
-
-    def __init__(self, video: RGBDVideo) -> None:
-        super().__init__()
-        self.video = video
-
-    def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
-        return self.video
 
 
 class _TimedTracker(Tracker):
@@ -169,7 +148,7 @@ def part_centre(ep: Episode) -> np.ndarray:
 def measure(ep: Episode, tracker: Tracker, options: PlannerOptions) -> dict[str, Any]:
     """Plan with ``tracker`` on the episode's fixed mask and video; errors against the ground-truth displacement."""
     timed = _TimedTracker(tracker)
-    planner = Planner(_FixedSegmenter(ep.mask), _FixedVideo(ep.video), timed, options=options)
+    planner = Planner(FixedSegmenter(ep.mask), FixedVideo(ep.video), timed, options=options)
     record: dict[str, Any] = {"task": ep.task, "camera": ep.camera, "seed": ep.seed}
     try:
         plan = planner.plan(ep.observation, ep.sentence)
