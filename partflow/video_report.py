@@ -108,8 +108,8 @@ def measure(observation: Observation, task: str, mask: PartMask, oracle: RGBDVid
     truth = oracle.part_poses[last] @ np.linalg.inv(oracle.part_poses[0])
     centre = np.median(depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera,
                                        mask.mask), axis=0)
-    record["motion_cm"], record["motion_deg"] = (100.0 * pose_error(np.eye(4), truth, centre)[0],
-                                                 pose_error(np.eye(4), truth, centre)[1])
+    motion_m, record["motion_deg"] = pose_error(np.eye(4), truth, centre)
+    record["motion_cm"] = 100.0 * motion_m
     solver = Planner(FixedSegmenter(mask), FixedVideo(video), planner.tracker, options=planner.options)
     try:
         plan = solver.plan(observation, task)
