@@ -12,6 +12,7 @@ from pathlib import Path
 
 from partflow.config import atomic_write_text
 from partflow.evaluation import load_results, ordered_tasks, summarise
+from partflow.formatting import number, percent
 from partflow.references import REFERENCES_BY_SUITE
 
 HEADER = """# Benchmarks
@@ -54,8 +55,8 @@ def render(results_dir: Path, out: Path) -> str:
         lines.append("|" + "---|" * (len(stages) + 3))
         for name, _, s in entries:
             cells = [f"{s['median_stage_s'][k]:.3f}" if k in s["median_stage_s"] else "-" for k in stages]
-            lines.append(f"| {name} | " + " | ".join(cells) + f" | {_num(s['median_planning_overhead_s'], 3)} | "
-                         f"{_num(s['median_plan_s'], 3)} |")
+            lines.append(f"| {name} | " + " | ".join(cells) + f" | {number(s['median_planning_overhead_s'], 3)} | "
+                         f"{number(s['median_plan_s'], 3)} |")
         lines.append("")
     lines += _training_rows(runs)
     lines += _video_report_rows(Path(results_dir))
@@ -82,9 +83,9 @@ def _video_report_rows(results_dir: Path) -> list[str]:
                   "|---|---|---|---|---|---|---|---|"]
         for label, entry in summary.items():
             o = entry["overall"]
-            lines.append(f"| {label} | {o['episodes']} | {_num(o['pose_cm_median'])} | {_num(o['pose_deg_median'])} | "
-                         f"{_num(o['depth_cm_median'])} | {_num(o['mask_iou_median'], 2)} | {_share(o['failed'])} | "
-                         f"{_num(o['generate_s_median'], 2)} |")
+            lines.append(f"| {label} | {o['episodes']} | {number(o['pose_cm_median'])} | {number(o['pose_deg_median'])} | "
+                         f"{number(o['depth_cm_median'])} | {number(o['mask_iou_median'], 2)} | {percent(o['failed'])} | "
+                         f"{number(o['generate_s_median'], 2)} |")
         lines.append("")
     return lines
 
@@ -135,9 +136,3 @@ def write_benchmarks(results_dir: Path, out: Path) -> Path:
     return Path(out)
 
 
-def _num(value: float | None, digits: int = 1) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
-
-
-def _share(value: float | None) -> str:
-    return "-" if value is None else f"{100 * value:.0f}%"

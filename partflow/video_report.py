@@ -33,6 +33,7 @@ import numpy as np
 
 from partflow.config import ResolvedConfig, atomic_write_text
 from partflow.errors import ConfigError, PartflowError
+from partflow.formatting import number, percent
 from partflow.geometry.camera import depth_to_points
 from partflow.geometry.rigid import pose_error
 from partflow.interfaces import Scene, Segmenter, VideoGenerator
@@ -262,12 +263,6 @@ def summarise(records: list[dict[str, Any]], labels: Sequence[str], tasks: Seque
     return out
 
 
-def _f(v: float | None, digits: int = 1) -> str:
-    return "-" if v is None else f"{v:.{digits}f}"
-
-
-def _pct(v: float | None) -> str:
-    return "-" if v is None else f"{100 * v:.0f}%"
 
 
 def markdown(results: dict[str, Any]) -> str:
@@ -289,9 +284,9 @@ def markdown(results: dict[str, Any]) -> str:
             s = results["summary"][label]["overall" if task == "all" else "per_task"]
             s = s if task == "all" else s[task]
             name = f"**{task}**" if task == "all" else task
-            lines.append(f"| {name} | {label} | {_f(s['pose_cm_median'])} | {_f(s['pose_deg_median'])} | "
-                         f"{_f(s['depth_cm_median'])} | {_f(s['mask_iou_median'], 2)} | {_pct(s['failed'])} | "
-                         f"{_pct(s['cut'])} | {_f(s['motion_cm_median'])} | {_f(s['generate_s_median'], 2)} |")
+            lines.append(f"| {name} | {label} | {number(s['pose_cm_median'])} | {number(s['pose_deg_median'])} | "
+                         f"{number(s['depth_cm_median'])} | {number(s['mask_iou_median'], 2)} | {percent(s['failed'])} | "
+                         f"{percent(s['cut'])} | {number(s['motion_cm_median'])} | {number(s['generate_s_median'], 2)} |")
     return "\n".join(lines) + "\n"
 
 

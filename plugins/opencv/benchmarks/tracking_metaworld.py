@@ -32,6 +32,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from partflow.errors import PartflowError  # noqa: E402
+from partflow.formatting import number, percent  # noqa: E402
 from partflow.geometry.camera import depth_to_points  # noqa: E402
 from partflow.geometry.rigid import pose_error  # noqa: E402
 from partflow.interfaces import Tracker  # noqa: E402
@@ -202,12 +203,6 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _f(v: float | None, digits: int = 1) -> str:
-    return "-" if v is None else f"{v:.{digits}f}"
-
-
-def _pct(v: float | None) -> str:
-    return "-" if v is None else f"{100 * v:.0f}%"
 
 
 def markdown(results: dict[str, Any]) -> str:
@@ -226,10 +221,10 @@ def markdown(results: dict[str, Any]) -> str:
         for name in trackers:
             s = results["trackers"][name]["per_task"][task] if task != "all" else results["trackers"][name]["overall"]
             label = f"**{task}**" if task == "all" else task
-            lines.append(f"| {label} | {name} | {_f(s['final_cm_mean'])} / {_f(s['final_cm_median'])} | "
-                         f"{_f(s['final_deg_mean'])} / {_f(s['final_deg_median'])} | {_f(s['frames_cm_mean'])} | "
-                         f"{_f(s['frames_deg_mean'])} | {_pct(s['good'])} | {_pct(s['unreliable'])} | "
-                         f"{_pct(s['truncated'])} | {_pct(s['failed'])} | {_f(s['track_s_median'], 3)} |")
+            lines.append(f"| {label} | {name} | {number(s['final_cm_mean'])} / {number(s['final_cm_median'])} | "
+                         f"{number(s['final_deg_mean'])} / {number(s['final_deg_median'])} | {number(s['frames_cm_mean'])} | "
+                         f"{number(s['frames_deg_mean'])} | {percent(s['good'])} | {percent(s['unreliable'])} | "
+                         f"{percent(s['truncated'])} | {percent(s['failed'])} | {number(s['track_s_median'], 3)} |")
     lines += ["", "Per task x camera: median final error, cm / deg (good fraction).", ""]
     header = "| task | " + " | ".join(f"{name} {cam}" for name in trackers for cam in results["cameras"]) + " |"
     lines += [header, "|---|" + "---|" * (len(trackers) * len(results["cameras"]))]
@@ -238,7 +233,7 @@ def markdown(results: dict[str, Any]) -> str:
         for name in trackers:
             for cam in results["cameras"]:
                 s = results["trackers"][name]["per_task_camera"][f"{task}/{cam}"]
-                cells.append(f"{_f(s['final_cm_median'])} / {_f(s['final_deg_median'])} ({_pct(s['good'])})")
+                cells.append(f"{number(s['final_cm_median'])} / {number(s['final_deg_median'])} ({percent(s['good'])})")
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
