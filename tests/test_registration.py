@@ -396,3 +396,22 @@ def test_retrieval_errors_name_what_is_missing(demos, tmp_path):
     with pytest.raises(DatasetError, match="from camera 'side'.*recorded from front"):
         generator.generate(obs, scene.task, part)
     scene.close()
+
+
+def test_retrieval_can_leave_files_out(demos):
+    """A training clip's reference must come from the other clips: ``retrieve(exclude=...)`` sets files aside."""
+    from partflow_registration.retrieval import RetrievalGenerator
+
+    from partflow.dataset import list_clips
+
+    suite, root = demos
+    scene, obs, part = _current(suite, "slide")
+    generator = RetrievalGenerator(RetrievalParams(data=str(root)))
+    first = generator.generate(obs, scene.task, part)
+    nearest = generator.last_info["demo"]
+    second = generator.retrieve(obs, scene.task, part, exclude=[nearest])
+    assert generator.last_info["demo"] != nearest and generator.last_info["candidates"] == 2
+    assert not np.array_equal(first.depth[-1], second.depth[-1])
+    with pytest.raises(DatasetError, match="is left once 3 excluded file"):
+        generator.retrieve(obs, scene.task, part, exclude=list_clips(root, tasks=["slide"]))
+    scene.close()

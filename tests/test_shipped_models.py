@@ -33,3 +33,33 @@ def test_the_shipped_models_generate_a_full_frame_future(registry, one_torch_thr
     np.testing.assert_array_equal(video.rgb[0], observation.rgb)
     assert video.masks is not None and video.masks[0].sum() == mask.mask.sum()
     assert video.masks[1].any() and video.masks[-1].any()  # the part is still there at the first and the last frame
+
+
+def test_the_shipped_retrieval_conditioned_model_refines_a_recorded_demo(registry, one_torch_thread, tmp_path):
+    """The retrieval-conditioned regression model, its references retrieved from two demos recorded here (seeds
+    outside the evaluation's 0-24)."""
+    from partflow.dataset import record
+
+    folder = CHECKPOINTS / "metaworld-regression-retrieval"
+    assert (folder / "model.safetensors").stat().st_size < 20 * 2**20
+    suite = registry.get("suite", "metaworld").build()
+    demos = tmp_path / "demos"
+    record(suite, demos, tasks=["door-open"], cameras=["corner"], seeds=[100, 101], num_frames=8, progress=False)
+    generator = registry.get("video_generator", "regression").build({"checkpoint": str(folder),
+                                                                   "reference_data": str(demos)})
+    segmenter = registry.get("segmenter", "sim-mask").build()
+    scene = suite.make_scene("door-open")
+    try:
+        scene.reset(0)
+        segmenter.bind_scene(scene)
+        observation = scene.observe("corner")
+        mask = segmenter.segment(observation, scene.task)
+        video = generator.generate(observation, scene.task, mask)
+    finally:
+        scene.close()
+    assert "refining retrieval of door-open/corner/seed_001" in video.source and not video.oracle
+    assert video.num_frames == 9 and video.masks is not None and video.masks[-1].any()
+    np.testing.assert_array_equal(video.rgb[0], observation.rgb)
+    # the door handle moves away from where it started (the demo's motion, as the network passes it on)
+    start = np.argwhere(mask.mask).mean(axis=0)
+    assert np.linalg.norm(np.argwhere(video.masks[-1]).mean(axis=0) - start) > 5.0

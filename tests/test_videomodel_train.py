@@ -6,6 +6,7 @@ frames); the models are tiny (channels (8, 16), 16x16 crops, 4 frames) and torch
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -271,6 +272,70 @@ def test_diffusion_warm_started_from_regression_first_returns_the_regression(tmp
     other = ModelConfig(size=16, frames=4, channels=(8, 8), objective="diffusion")
     with pytest.raises(CheckpointError, match="same architecture"):
         train(other, data_dir, tmp_path / "bad", steps=2, progress=False, init_from=folder)
+
+
+def test_a_retrieval_conditioned_model_refines_the_retrieved_demo(tmp_path, suite, data_dir, regression_model):
+    from partflow_videomodel.objectives import make_objective
+    from partflow_videomodel.train import warm_start
+    from partflow_videomodel.unet import UNet
+
+    folder, _ = regression_model
+    plain_model, plain_config, _ = load_trained(folder)
+    config = dataclasses.replace(plain_config, reference="retrieval")
+    with pytest.raises(ValueError, match="needs objective = 'regression'"):
+        dataclasses.replace(config, objective="diffusion")
+    data = load_training_data(data_dir, config, progress=False)
+    assert data.reference is not None and data.reference.shape == data.frames.shape
+    plain = load_training_data(data_dir, plain_config, progress=False)
+    assert plain.reference is None and torch.equal(plain.frames, data.frames)
+    # each clip's reference is retrieved from the other seed's clip (2 seeds per task x camera), never from its own
+    from partflow_videomodel.reference import clip_observation, make_retriever, reference_frames
+
+    retriever = make_retriever(data_dir, config.frames)
+    for i in (0, len(data.clips) - 1):
+        info = data.clips[i]
+        clip = read_clip(data_dir / info.path)
+        obs = clip_observation(clip.rgb[0], clip.depth[0], clip.intrinsics, clip.world_from_camera, clip.camera)
+        side = data.crop_sides[info.task][info.camera]
+        own, own_info = reference_frames(retriever, obs, info.task, clip.masks[0], side, config)
+        assert own_info["demo"] == str(data_dir / info.path) and own_info["distance_m"] == 0.0
+        other, other_info = reference_frames(retriever, obs, info.task, clip.masks[0], side, config,
+                                             exclude=[data_dir / info.path])
+        assert other_info["demo"] != own_info["demo"] and torch.equal(data.reference[i], other)
+        assert not torch.equal(other, own)
+    # warm-started from the plain model, the stem ignores the reference at step 0: the plain model's prediction
+    net = UNet.from_config(config)
+    warm_start(net, config, folder)
+    cond, task = data.cond[:3], data.task[:3]
+    with torch.no_grad():
+        expected = make_objective(plain_config).predict(plain_model, cond, task)
+        got = make_objective(config).predict(net.eval(), cond, task, reference=data.reference[:3])
+    assert torch.allclose(got, expected, atol=1e-5)
+    with pytest.raises(ValueError, match="reference must be"):
+        make_objective(config).predict(net, cond, task, reference=data.reference[:2])
+    # a residual one (the network predicts the correction) returns the reference itself at step 0
+    residual = dataclasses.replace(config, reference_residual=True)
+    net = UNet.from_config(residual)
+    warm_start(net, residual, folder)
+    with torch.no_grad():
+        got = make_objective(residual).predict(net.eval(), cond, task, reference=data.reference[:3])
+    assert torch.allclose(got, data.reference[:3], atol=1e-6) and not torch.allclose(got, expected, atol=1e-2)
+    with pytest.raises(ValueError, match="needs a reference"):
+        dataclasses.replace(plain_config, reference_residual=True)
+    # trained on, it becomes a generator that retrieves its reference from the training demonstrations
+    out = tmp_path / "refine"
+    result = train(config, data_dir, out, steps=4, lr=1e-3, checkpoint_every=2, progress=False, init_from=folder)
+    assert result.config.reference == "retrieval"
+    generator = build("regression", checkpoint=str(out))
+    scene, obs, mask = observation(suite, "slide", "front")
+    try:
+        video = generator.generate(obs, scene.task, mask)
+        assert video.num_frames == 5 and "refining retrieval of slide/front/seed_" in video.source
+        assert generator.last_info["reference"]["demo"].startswith(str(data_dir))
+    finally:
+        scene.close()
+    with pytest.raises(PluginError, match="demonstrations folder"):
+        build("regression", checkpoint=str(out), reference_data=str(tmp_path / "nowhere"))
 
 
 def test_video_report_measures_generators_against_the_oracle_future(tmp_path, regression_model):

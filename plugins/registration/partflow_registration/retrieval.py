@@ -19,6 +19,7 @@ On tasks whose goal does not move between seeds (door, faucet, button), the demo
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -195,12 +196,24 @@ class RetrievalGenerator(VideoGenerator):
     # the role
 
     def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
+        return self.retrieve(observation, task, mask)
+
+    def retrieve(self, observation: Observation, task: str, mask: PartMask,
+                 exclude: Collection[str | Path] = ()) -> RGBDVideo:
+        """:meth:`generate`, with the clip files in ``exclude`` left out of the candidates (a training clip's own
+        file, when a model learns to refine the retrieved demonstration of the other clips)."""
         p: RetrievalParams = self.params
         if mask.mask.shape != observation.shape:
             raise InputError(f"part mask is {mask.mask.shape[1]}x{mask.mask.shape[0]} but the observation is "
                              f"{observation.shape[1]}x{observation.shape[0]}")
         root = self._root()
         candidates = self._candidates(root, task, observation.camera)
+        if exclude:
+            left_out = {Path(e).resolve() for e in exclude}
+            candidates = [e for e in candidates if e.path.resolve() not in left_out]
+            if not candidates:
+                raise DatasetError(f"retrieval: no clip of task '{task}' from camera '{observation.camera}' in {root} "
+                                   f"is left once {len(left_out)} excluded file(s) are set aside")
         here = part_centroid(observation.depth, mask.mask, observation.intrinsics, observation.world_from_camera)
         if not np.all(np.isfinite(here)):
             raise InputError("retrieval: the part mask holds no pixel with valid depth, so the part's position is "

@@ -13,6 +13,7 @@ LOSS_WEIGHTINGS: tuple[str, ...] = ("union", "frame")
 PREDICTIONS: tuple[str, ...] = ("v", "x0")
 VIEWS: tuple[str, ...] = ("part", "scene")
 TARGETS: tuple[str, ...] = ("change", "frames")
+REFERENCES: tuple[str, ...] = ("none", "retrieval")
 
 
 @dataclass
@@ -54,6 +55,17 @@ class ModelConfig:
     prediction: str = "v"
     """What a diffusion network predicts: 'v' (v-prediction) or 'x0' (the clean change itself; a regression network
     is then a valid starting point, see ``init_from`` in the training config). Diffusion only."""
+    reference: str = "none"
+    """What a regression network refines: 'none' (it starts from nothing: its per-frame input is zeros) or
+    'retrieval' (the change of the recorded demonstration of the same task and camera whose part starts nearest,
+    moved onto the current part, as the ``retrieval`` generator makes it: the network sees a sharp motion that is
+    right where the goal never moves, and learns where to correct it; in training each clip's reference comes from
+    the other clips of its task and camera). Regression only."""
+    reference_residual: bool = False
+    """With a reference: False, the network's output is the change itself (the reference is only an input); True, it
+    is added to the reference's change (the network predicts the correction; its zero-initialised head makes an
+    untrained network return the reference exactly, and under doubt the optimum stays near the sharp reference instead
+    of an average of the motions the network has seen)."""
 
     def __post_init__(self) -> None:
         self.channels = tuple(self.channels)
@@ -93,6 +105,15 @@ class ModelConfig:
             raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
         if self.prediction not in PREDICTIONS:
             raise ValueError(f"prediction must be one of {', '.join(PREDICTIONS)}, got {self.prediction!r}")
+        if self.reference not in REFERENCES:
+            raise ValueError(f"reference must be one of {', '.join(REFERENCES)}, got {self.reference!r}")
+        if self.reference != "none" and self.objective != "regression":
+            raise ValueError(f"reference = {self.reference!r} needs objective = 'regression' (a diffusion network's "
+                             "per-frame input is the noisy sample)")
+        if not isinstance(self.reference_residual, bool):
+            raise ValueError(f"reference_residual must be true or false, got {self.reference_residual!r}")
+        if self.reference_residual and self.reference == "none":
+            raise ValueError("reference_residual = true needs a reference (reference = 'retrieval')")
         if self.train_timesteps < 2:
             raise ValueError(f"train_timesteps must be >= 2, got {self.train_timesteps}")
 

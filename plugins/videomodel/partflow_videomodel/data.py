@@ -129,6 +129,9 @@ class TrainingData:
     """Clips left out (their frame-0 part mask is empty), with the reason."""
     data_dir: str = ""
     margin: float = CROP_MARGIN
+    reference: torch.Tensor | None = None
+    """(M, 5, T, S, S) each clip's retrieved reference (``ModelConfig.reference = "retrieval"``: the nearest other
+    clip of its task and camera, moved onto its part; see :mod:`partflow_videomodel.reference`), else None."""
 
     def __len__(self) -> int:
         return int(self.cond.shape[0])
@@ -231,8 +234,13 @@ def load_training_data(data_dir: str | Path, config: ModelConfig, *, sides: Crop
             measured = {t: {c: int(s) for c, s in cams.items()} for t, cams in sides.items()}
         config = dataclasses.replace(config, task_names=tuple(tasks), num_tasks=len(tasks))
 
-        # pass 2: crop and encode the chosen frames
-        conds, futures, task_ids = [], [], []
+        # pass 2: crop and encode the chosen frames (and, for a retrieval-conditioned model, each clip's reference)
+        retriever = None
+        if config.reference == "retrieval":
+            from partflow_videomodel.reference import clip_observation, make_retriever, reference_frames
+
+            retriever = make_retriever(data_dir, config.frames)
+        conds, futures, task_ids, references = [], [], [], []
         for info in infos:
             path = data_dir / info.path
             clip = read_clip(path)
@@ -242,6 +250,15 @@ def load_training_data(data_dir: str | Path, config: ModelConfig, *, sides: Crop
                                    measured[info.task][info.camera], config)
             except ValueError as exc:
                 raise DatasetError(f"{path}: cannot make a training example: {exc}") from exc
+            if retriever is not None:
+                obs = clip_observation(clip.rgb[0], clip.depth[0], clip.intrinsics, clip.world_from_camera, clip.camera)
+                try:
+                    ref, _ = reference_frames(retriever, obs, info.task, clip.masks[0], measured[info.task][info.camera],
+                                              config, exclude=[path])
+                except DatasetError as exc:
+                    raise DatasetError(f"{path}: no reference for a retrieval-conditioned model: {exc} (it needs at "
+                                       "least two clips of every task and camera)") from exc
+                references.append(ref)
             conds.append(ex.cond)
             futures.append(ex.frames)
             task_ids.append(config.task_index(info.task))
@@ -254,4 +271,4 @@ def load_training_data(data_dir: str | Path, config: ModelConfig, *, sides: Crop
                         task=torch.tensor(task_ids, dtype=torch.long), clips=infos, crop_sides=measured,
                         sentences={t: sentences.get(t, "") for t in tasks},
                         image_sizes={t: image_sizes[t] for t in tasks}, skipped=skipped, data_dir=str(data_dir),
-                        margin=float(margin))
+                        margin=float(margin), reference=torch.stack(references) if references else None)

@@ -161,6 +161,18 @@ class LearnedVideoGenerator(VideoGenerator):
             raise ConfigError(f"num_frames = {params.num_frames}, but the video model {self.trained.path} makes "
                               f"{config.frames} future frames; leave num_frames at 0 or set it to {config.frames}")
         self._objective = make_objective(config)
+        self.last_info: dict[str, Any] = {}
+        self._retriever = None
+        if config.reference == "retrieval":
+            from partflow_videomodel.reference import make_retriever
+
+            folder = getattr(params, "reference_data", "") or (self.trained.extra.get("data") or {}).get("data_dir", "")
+            if not folder or not Path(folder).expanduser().is_dir():
+                raise ConfigError(f"the video model {self.trained.path} refines a retrieved demonstration, but its "
+                                  f"demonstrations folder {folder or '(none recorded)'!r} is missing; record it "
+                                  f"(`partflow record --suite metaworld --seeds 100-104 --out {folder or 'DIR'}`) or set "
+                                  "video_generator.reference_data")
+            self._retriever = make_retriever(folder, config.frames)
 
     @property
     def num_frames(self) -> int:
@@ -168,8 +180,9 @@ class LearnedVideoGenerator(VideoGenerator):
         return self.trained.config.frames
 
     @abstractmethod
-    def _sample(self, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
-        """The predicted future (1, 5, T, S, S) in normalised channels for one condition frame and task id."""
+    def _sample(self, cond: torch.Tensor, task: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
+        """The predicted future (1, 5, T, S, S) in normalised channels for one condition frame, task id and (for a
+        retrieval-conditioned model) reference."""
 
     def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
         trained, config = self.trained, self.trained.config
@@ -189,8 +202,15 @@ class LearnedVideoGenerator(VideoGenerator):
             raise InputError(f"cannot crop the observation for the video model {trained.path}: {exc}") from exc
         cond = example.cond[None].to(trained.device)
         task_row = torch.tensor([config.task_index(name)], dtype=torch.long, device=trained.device)
+        reference = None
+        if self._retriever is not None:
+            from partflow_videomodel.reference import reference_frames
+
+            ref, info = reference_frames(self._retriever, observation, name, mask.mask, side, config)
+            reference = ref[None].to(trained.device)
+            self.last_info = {"reference": info}
         with torch.inference_mode():
-            out = self._sample(cond, task_row)[0].float().cpu()                 # (5, T, S, S)
+            out = self._sample(cond, task_row, reference)[0].float().cpu()      # (5, T, S, S)
         frames = example.codec.decode(out)
         box = example.box
         future_rgb = paste(frames.rgb, observation.rgb, box)
@@ -205,7 +225,13 @@ class LearnedVideoGenerator(VideoGenerator):
         return RGBDVideo(rgb=np.concatenate([observation.rgb[None], future_rgb]),
                          depth=np.concatenate([depth0[None], future_depth.astype(np.float32)]),
                          intrinsics=observation.intrinsics, world_from_camera=observation.world_from_camera,
-                         masks=np.concatenate([mask.mask[None], future_mask]), source=self.label, oracle=False)
+                         masks=np.concatenate([mask.mask[None], future_mask]), source=self._source(), oracle=False)
+
+    def _source(self) -> str:
+        if self._retriever is None:
+            return self.label
+        demo = Path(str(self.last_info.get("reference", {}).get("demo", "?")))
+        return f"{self.label}, refining retrieval of {'/'.join(demo.parts[-3:])}"
 
 
 class RegressionVideoGenerator(LearnedVideoGenerator):
@@ -217,8 +243,8 @@ class RegressionVideoGenerator(LearnedVideoGenerator):
     def __init__(self, params: RegressionGeneratorParams | None = None) -> None:
         super().__init__(params or RegressionGeneratorParams())
 
-    def _sample(self, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
-        return self._objective.generate(self.trained.model, cond, task)
+    def _sample(self, cond: torch.Tensor, task: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
+        return self._objective.generate(self.trained.model, cond, task, reference=reference)
 
 
 class DiffusionVideoGenerator(LearnedVideoGenerator):
@@ -233,6 +259,6 @@ class DiffusionVideoGenerator(LearnedVideoGenerator):
             raise ConfigError(f"ddim_steps = {params.ddim_steps} exceeds the model's {self.trained.config.train_timesteps} "
                               f"training timesteps")
 
-    def _sample(self, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+    def _sample(self, cond: torch.Tensor, task: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
         generator = torch.Generator(device=self.trained.device).manual_seed(self.params.seed)
         return self._objective.generate(self.trained.model, cond, task, steps=self.params.ddim_steps, generator=generator)

@@ -58,6 +58,11 @@ def _check(cond: torch.Tensor, frames: torch.Tensor | None, task: torch.Tensor) 
         raise ValueError(f"task must hold one index per clip, got shape {tuple(task.shape)} for {cond.shape[0]} clips")
 
 
+def _no_reference(reference: torch.Tensor | None) -> None:
+    if reference is not None:
+        raise ValueError("the diffusion objective takes no reference (ModelConfig.reference needs regression)")
+
+
 def _future_shape(model: VideoNet, cond: torch.Tensor) -> tuple[int, ...]:
     b, c, h, w = cond.shape
     return (b, c, model.frames, h, w)
@@ -70,6 +75,8 @@ class RegressionObjective:
     part_weight: float = 5.0
     weighting: str = "union"
     target: str = "change"
+    residual: bool = False
+    """With a reference: the network's output is added to its input (the reference), i.e. it predicts the correction."""
     name = "regression"
 
     def __post_init__(self) -> None:
@@ -79,26 +86,45 @@ class RegressionObjective:
             raise ValueError(f"target must be 'change' or 'frames', got {self.target!r}")
         part_weights(torch.zeros(1, 5, 1, 1), torch.zeros(1, 5, 1, 1, 1), self.part_weight, self.weighting)  # checks
 
+    def network_input(self, cond: torch.Tensor, shape: tuple[int, ...],
+                      reference: torch.Tensor | None = None) -> torch.Tensor:
+        """The network's per-frame input (B, 5, T, H, W): zeros, or with a ``reference`` (its future frames, shaped
+        like the output) the reference's change from frame 0 (its frames with ``target = "frames"``), which the
+        network then corrects."""
+        if reference is None:
+            return cond.new_zeros(shape)
+        if tuple(reference.shape) != tuple(shape):
+            raise ValueError(f"reference must be {tuple(shape)}, got {tuple(reference.shape)}")
+        return reference if self.target == "frames" else reference - cond[:, :, None]
+
+    def _output(self, model: VideoNet, x: torch.Tensor, cond: torch.Tensor, task: torch.Tensor,
+                reference: torch.Tensor | None) -> torch.Tensor:
+        out = model(x, cond, task)
+        return out + x if self.residual and reference is not None else out
+
     def loss(self, model: VideoNet, cond: torch.Tensor, frames: torch.Tensor, task: torch.Tensor,
-             generator: torch.Generator | None = None) -> torch.Tensor:
-        """Weighted mean absolute error of the predicted change (``generator`` is unused; it keeps the signature)."""
+             generator: torch.Generator | None = None, reference: torch.Tensor | None = None) -> torch.Tensor:
+        """Weighted mean absolute error of the predicted change (``generator`` is unused; it keeps the signature;
+        ``reference``: see :meth:`network_input`)."""
         _check(cond, frames, task)
         change = frames if self.target == "frames" else frames - cond[:, :, None]
-        pred = model(torch.zeros_like(frames), cond, task)
+        pred = self._output(model, self.network_input(cond, tuple(frames.shape), reference), cond, task, reference)
         w = part_weights(cond, frames, self.part_weight, self.weighting)
         w = w.expand(-1, -1, frames.shape[2], -1, -1)
         return (w * (pred - change).abs()).mean() / w.mean()
 
     @torch.no_grad()
-    def predict(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+    def predict(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor,
+                reference: torch.Tensor | None = None) -> torch.Tensor:
         """The future frames (B, 5, T, H, W): frame 0 plus the predicted change, clipped to [-1, 1]."""
         _check(cond, None, task)
-        out = model(cond.new_zeros(_future_shape(model, cond)), cond, task)
+        out = self._output(model, self.network_input(cond, _future_shape(model, cond), reference), cond, task, reference)
         return (out if self.target == "frames" else cond[:, :, None] + out).clamp(-1.0, 1.0)
 
-    def generate(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor, **_: object) -> torch.Tensor:
+    def generate(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor,
+                 reference: torch.Tensor | None = None, **_: object) -> torch.Tensor:
         """:meth:`predict` (sampling options are ignored): the common entry point of both objectives."""
-        return self.predict(model, cond, task)
+        return self.predict(model, cond, task, reference)
 
 
 def cosine_alpha_bar(timesteps: int, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
@@ -143,9 +169,10 @@ class DiffusionObjective:
         return a * x0 + sigma * noise, a * noise - sigma * x0
 
     def loss(self, model: VideoNet, cond: torch.Tensor, frames: torch.Tensor, task: torch.Tensor,
-             generator: torch.Generator | None = None) -> torch.Tensor:
+             generator: torch.Generator | None = None, reference: torch.Tensor | None = None) -> torch.Tensor:
         """Weighted mean squared error of the predicted v (or x0) at uniformly drawn timesteps (``generator`` draws t
-        and noise)."""
+        and noise). A ``reference`` is refused: a diffusion network's per-frame input is the noisy sample."""
+        _no_reference(reference)
         _check(cond, frames, task)
         x0 = frames if self.target == "frames" else frames - cond[:, :, None]
         t = torch.randint(0, self.timesteps, (x0.shape[0],), generator=generator, device=x0.device)
@@ -196,8 +223,9 @@ class DiffusionObjective:
         return base[:, :, None] + x0
 
     def generate(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor, steps: int = 10,
-                 generator: torch.Generator | None = None) -> torch.Tensor:
-        """:meth:`sample`: the common entry point of both objectives."""
+                 generator: torch.Generator | None = None, reference: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`sample`: the common entry point of both objectives (no ``reference``, see :meth:`loss`)."""
+        _no_reference(reference)
         return self.sample(model, cond, task, steps=steps, generator=generator)
 
 
@@ -208,7 +236,7 @@ def make_objective(config: ModelConfig) -> Objective:
     """The objective a :class:`~partflow_videomodel.config.ModelConfig` names."""
     if config.objective == "regression":
         return RegressionObjective(part_weight=config.part_weight, weighting=config.loss_weighting,
-                                   target=config.target)
+                                   target=config.target, residual=config.reference_residual)
     return DiffusionObjective(timesteps=config.train_timesteps, part_weight=config.part_weight,
                               weighting=config.loss_weighting, prediction=config.prediction, target=config.target)
 

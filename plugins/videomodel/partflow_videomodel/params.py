@@ -25,9 +25,15 @@ class RegressionGeneratorParams:
     """Future frames N; 0 takes the model's (``frames`` in its config); any other value must equal it."""
     device: str = "auto"
     """auto (CUDA when available, else CPU), cpu, cuda or cuda:N."""
+    reference_data: str = ""
+    """For a retrieval-conditioned model (``reference = "retrieval"`` in its config): the folder of recorded
+    demonstrations its references are retrieved from; empty takes the folder it was trained on (``data.data_dir`` in
+    its ``config.json``). Ignored by other models."""
 
     def __post_init__(self) -> None:
         _check_common(self.checkpoint, self.num_frames, self.device)
+        if not isinstance(self.reference_data, str):
+            raise ValueError(f"reference_data must be a folder path (a string), got {self.reference_data!r}")
 
 
 @dataclass

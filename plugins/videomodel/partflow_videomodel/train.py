@@ -195,6 +195,12 @@ def _resume(path: Path, state: dict[str, Any], config: ModelConfig, train_args: 
         raise CheckpointError(f"{path}: the optimiser state does not fit the model ({exc}){hint}") from exc
 
 
+def _input_kind(config: ModelConfig) -> str:
+    """What the network's per-frame input holds: ``"noisy"`` (diffusion's x_t), ``"zeros"`` (plain regression) or the
+    reference a regression network refines."""
+    return "noisy" if config.objective == "diffusion" else ("zeros" if config.reference == "none" else config.reference)
+
+
 def warm_start(model: torch.nn.Module, config: ModelConfig, folder: str | Path) -> dict[str, Any]:
     """Load the trained model in ``folder`` (``model.safetensors`` + ``config.json``) into ``model`` as its starting
     weights; returns what was loaded, for the training log.
@@ -203,7 +209,11 @@ def warm_start(model: torch.nn.Module, config: ModelConfig, folder: str | Path) 
     the diffusion network's extra timestep MLP starts with a zero output layer, and the stem's weights on the noisy
     input ``x_t`` (which a regression network always sees as zeros, so never learned) start at zero, so that at step 0
     the diffusion network returns the regression's prediction at every timestep — with ``prediction = "x0"`` exactly
-    the clean change a diffusion network must estimate — and training then teaches it to use ``x_t``.
+    the clean change a diffusion network must estimate — and training then teaches it to use ``x_t``. A regression
+    model may start a retrieval-conditioned one (``reference = "retrieval"``) the same way: the stem's weights on the
+    per-frame input (zeros for the plain model, the reference's change here) start at zero; a residual one
+    (``reference_residual``) also starts with a zero output layer, so that at step 0 it returns the reference exactly
+    and training, on the plain model's features, learns the correction.
     """
     from safetensors.torch import load_file
 
@@ -231,11 +241,14 @@ def warm_start(model: torch.nn.Module, config: ModelConfig, folder: str | Path) 
     with torch.no_grad():
         model.load_state_dict(shared, strict=False)
         time_mlp = getattr(model, "time_mlp", None)
-        if source_config.objective == "regression" and config.objective == "diffusion":
-            model.stem.weight[:, :model.frame_channels].zero_()          # the x_t input: never trained
+        if _input_kind(source_config) != _input_kind(config):   # zeros, a reference, x_t: what was learned is moot
+            model.stem.weight[:, :model.frame_channels].zero_()
             if time_mlp is not None:
                 time_mlp[-1].weight.zero_()
                 time_mlp[-1].bias.zero_()
+        if config.reference_residual and not source_config.reference_residual:  # step 0 returns the reference itself
+            model.head.weight.zero_()
+            model.head.bias.zero_()
     source_training = read_config(folder)[1].get("training") or {}
     return {"init_from": str(folder), "init_objective": source_config.objective, "loaded": len(shared),
             "fresh": fresh, "init_training": source_training}
@@ -328,6 +341,7 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
     out_dir.mkdir(parents=True, exist_ok=True)
 
     cond_all, frames_all, task_all = data.cond.to(dev), data.frames.to(dev), data.task.to(dev)
+    reference_all = data.reference.to(dev) if data.reference is not None else None
     n_examples = len(data)
 
     def save(step: int, elapsed: float) -> None:
@@ -351,7 +365,8 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
     try:
         while step < steps:
             idx = torch.from_numpy(batch_rng.integers(0, n_examples, size=batch_size)).to(dev)
-            loss = objective.loss(model, cond_all[idx], frames_all[idx], task_all[idx], generator=noise_gen)
+            loss = objective.loss(model, cond_all[idx], frames_all[idx], task_all[idx], generator=noise_gen,
+                                  reference=reference_all[idx] if reference_all is not None else None)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"the training loss became {loss.item()} at step {step + 1}; lower lr")
             optimizer.zero_grad(set_to_none=True)

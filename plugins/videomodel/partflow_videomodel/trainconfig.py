@@ -13,6 +13,10 @@ part_weight = 5.0              # loss weight of the part's pixels
 loss_weighting = "union"       # which pixels are the part's: "union" (over the clip) or "frame" (each frame's own mask)
 train_timesteps = 100          # diffusion only
 prediction = "v"               # diffusion only: "v" or "x0" (what the network predicts)
+view = "part"                  # "part" (crop around the part) or "scene" (the whole frame; an ablation)
+target = "change"              # "change" (from frame 0) or "frames" (the frames themselves; an ablation)
+reference = "none"             # regression only: "none" or "retrieval" (refine the retrieved demonstration of --data)
+reference_residual = false     # with a reference: the output is added to the reference's change (the correction)
 seed = 0                       # weights, batches and noise
 task_names = []                # tasks to train on; empty: every task in --data
 
