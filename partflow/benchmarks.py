@@ -110,7 +110,11 @@ def _training_rows(runs: list[Path]) -> list[str]:
         train = info.get("training", {})
         data = info.get("data", {})
         steps, minutes, chain = _training_chain(train)
-        rows.append(f"| {run.name} | {generator.get('name', '?')} | `{checkpoint}` | {steps} | "
+        kind = generator.get("name", "?")
+        reference = (info.get("model") or {}).get("reference", "none")
+        if reference != "none":  # the same backend, refining a retrieved demonstration
+            kind += f" (refines the {reference} reference)"
+        rows.append(f"| {run.name} | {kind} | `{checkpoint}` | {steps} | "
                     f"{data.get('clips', '-')} | {minutes:.1f} | {chain} |")
     if not rows:
         return []

@@ -39,6 +39,10 @@ def test_a_warm_started_checkpoint_counts_every_training_run(tmp_path):
     cells = [cell.strip() for cell in row.split("|")]
     assert cells[4:7] == ["1300", "165", "30.0"]
     assert cells[7] == "300 steps (10.0 min) after 1000 steps (20.0 min)"
+    # a retrieval-conditioned model says so beside its backend
+    (checkpoint / "config.json").write_text(json.dumps({"training": second, "model": {"reference": "retrieval"}}))
+    text = render(tmp_path / "results", tmp_path / "BENCHMARKS.md")
+    assert "| warm | diffusion (refines the retrieval reference) |" in text
 
 
 def test_video_reports_are_listed_with_their_overall_rows(tmp_path):
