@@ -13,21 +13,26 @@ pytest.importorskip("torch")
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 
 
-@pytest.mark.parametrize("kind, params", [("regression", {}), ("diffusion", {"ddim_steps": 4})])
-def test_the_shipped_models_generate_a_full_frame_future(registry, one_torch_thread, kind, params):
-    folder = CHECKPOINTS / f"metaworld-{kind}"
-    assert (folder / "model.safetensors").stat().st_size < 20 * 2**20  # the issue's size bound per file
-    generator = registry.get("video_generator", kind).build({"checkpoint": str(folder), **params})
+def door_open_future(registry, suite, generator):
+    """The generator's future of door-open, seed 0, camera corner, with the simulator's part mask."""
     segmenter = registry.get("segmenter", "sim-mask").build()
-    scene = registry.get("suite", "metaworld").build().make_scene("door-open")
+    scene = suite.make_scene("door-open")
     try:
         scene.reset(0)
         segmenter.bind_scene(scene)
         observation = scene.observe("corner")
         mask = segmenter.segment(observation, scene.task)
-        video = generator.generate(observation, scene.task, mask)
+        return observation, mask, generator.generate(observation, scene.task, mask)
     finally:
         scene.close()
+
+
+@pytest.mark.parametrize("kind, params", [("regression", {}), ("diffusion", {"ddim_steps": 4})])
+def test_the_shipped_models_generate_a_full_frame_future(registry, one_torch_thread, kind, params):
+    folder = CHECKPOINTS / f"metaworld-{kind}"
+    assert (folder / "model.safetensors").stat().st_size < 20 * 2**20  # the issue's size bound per file
+    generator = registry.get("video_generator", kind).build({"checkpoint": str(folder), **params})
+    observation, mask, video = door_open_future(registry, registry.get("suite", "metaworld").build(), generator)
     assert not video.oracle and kind in video.source
     assert video.rgb.shape[1:3] == observation.shape and video.num_frames == 9
     np.testing.assert_array_equal(video.rgb[0], observation.rgb)
@@ -47,16 +52,7 @@ def test_the_shipped_retrieval_conditioned_model_refines_a_recorded_demo(registr
     record(suite, demos, tasks=["door-open"], cameras=["corner"], seeds=[100, 101], num_frames=8, progress=False)
     generator = registry.get("video_generator", "regression").build({"checkpoint": str(folder),
                                                                    "reference_data": str(demos)})
-    segmenter = registry.get("segmenter", "sim-mask").build()
-    scene = suite.make_scene("door-open")
-    try:
-        scene.reset(0)
-        segmenter.bind_scene(scene)
-        observation = scene.observe("corner")
-        mask = segmenter.segment(observation, scene.task)
-        video = generator.generate(observation, scene.task, mask)
-    finally:
-        scene.close()
+    observation, mask, video = door_open_future(registry, suite, generator)
     assert "refining retrieval of door-open/corner/seed_001" in video.source and not video.oracle
     assert video.num_frames == 9 and video.masks is not None and video.masks[-1].any()
     np.testing.assert_array_equal(video.rgb[0], observation.rgb)

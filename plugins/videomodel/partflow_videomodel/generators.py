@@ -7,7 +7,9 @@ observation.
    name itself is accepted too; a sentence shared by two tasks is settled by the bound scene's ``task_name``);
 2. the crop side of that task x ``observation.camera`` (measured on the training clips) gives a square box centred on
    the frame-0 part ``mask.mask``, cropped and resized exactly as in training (:func:`~partflow_videomodel.data.encode_frames`);
-3. the network (EMA weights, ``torch.inference_mode``) predicts the future frames in network channels, decoded with the
+3. a retrieval-conditioned model (``reference = "retrieval"``) first retrieves its reference from ``reference_data``
+   (the nearest recorded demo moved onto the part, :mod:`partflow_videomodel.reference`), cropped alike; then
+   the network (EMA weights, ``torch.inference_mode``) predicts the future frames in network channels, decoded with the
    frame-0 codec (depth relative to the part's median depth);
 4. the crops are pasted back into the full frame (:func:`~partflow_videomodel.views.paste`): outside the box the future
    equals frame 0. Inside it, a pixel whose predicted depth saturates the depth channel (beyond ``depth_scale`` of the
