@@ -263,8 +263,6 @@ def summarise(records: list[dict[str, Any]], labels: Sequence[str], tasks: Seque
     return out
 
 
-
-
 def markdown(results: dict[str, Any]) -> str:
     """The report's tables."""
     labels = list(results["generators"])

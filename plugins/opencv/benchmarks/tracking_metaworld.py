@@ -203,8 +203,6 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-
-
 def markdown(results: dict[str, Any]) -> str:
     trackers = list(results["trackers"])
     planner = ", ".join(f"{k}={v}" for k, v in results["planner"].items()) or "defaults"

@@ -97,10 +97,10 @@ class RegressionObjective:
             raise ValueError(f"reference must be {tuple(shape)}, got {tuple(reference.shape)}")
         return reference if self.target == "frames" else reference - cond[:, :, None]
 
-    def _output(self, model: VideoNet, x: torch.Tensor, cond: torch.Tensor, task: torch.Tensor,
-                reference: torch.Tensor | None) -> torch.Tensor:
+    def _output(self, model: VideoNet, x: torch.Tensor, cond: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        """The network's output, plus its input ``x`` (the reference; zeros without one) when ``residual``."""
         out = model(x, cond, task)
-        return out + x if self.residual and reference is not None else out
+        return out + x if self.residual else out
 
     def loss(self, model: VideoNet, cond: torch.Tensor, frames: torch.Tensor, task: torch.Tensor,
              generator: torch.Generator | None = None, reference: torch.Tensor | None = None) -> torch.Tensor:
@@ -108,7 +108,7 @@ class RegressionObjective:
         ``reference``: see :meth:`network_input`)."""
         _check(cond, frames, task)
         change = frames if self.target == "frames" else frames - cond[:, :, None]
-        pred = self._output(model, self.network_input(cond, tuple(frames.shape), reference), cond, task, reference)
+        pred = self._output(model, self.network_input(cond, tuple(frames.shape), reference), cond, task)
         w = part_weights(cond, frames, self.part_weight, self.weighting)
         w = w.expand(-1, -1, frames.shape[2], -1, -1)
         return (w * (pred - change).abs()).mean() / w.mean()
@@ -118,7 +118,7 @@ class RegressionObjective:
                 reference: torch.Tensor | None = None) -> torch.Tensor:
         """The future frames (B, 5, T, H, W): frame 0 plus the predicted change, clipped to [-1, 1]."""
         _check(cond, None, task)
-        out = self._output(model, self.network_input(cond, _future_shape(model, cond), reference), cond, task, reference)
+        out = self._output(model, self.network_input(cond, _future_shape(model, cond), reference), cond, task)
         return (out if self.target == "frames" else cond[:, :, None] + out).clamp(-1.0, 1.0)
 
     def generate(self, model: VideoNet, cond: torch.Tensor, task: torch.Tensor,
