@@ -29,7 +29,17 @@ from partflow_videomodel.objectives import (
     part_weights,
 )
 from partflow_videomodel.unet import UNet, count_parameters
-from partflow_videomodel.views import CropBox, covering_side, crop_box, crop_depth, crop_mask, crop_rgb, part_view, paste
+from partflow_videomodel.views import (
+    CropBox,
+    covering_side,
+    crop_box,
+    crop_depth,
+    crop_mask,
+    crop_rgb,
+    part_view,
+    paste,
+    upsample,
+)
 
 from partflow.types import CameraIntrinsics
 
@@ -545,6 +555,61 @@ def test_paste_of_a_scaled_crop_puts_the_part_back_where_it_was():
     ramp = np.broadcast_to(np.linspace(1.0, 1.5, W, dtype=np.float32), (H, W))
     back = paste(crop_depth(ramp[None], box), depth, box)[0]
     np.testing.assert_allclose(back[inner], ramp[inner], rtol=0, atol=0.1 * slope)
+
+
+def test_upsample_spreads_a_crop_signal_over_its_box_only():
+    _, _, mask = scene()
+    box = crop_box(mask, 160, size=64)
+    inside = np.zeros((H, W), bool)
+    inside[box.y0:box.y0 + 160, box.x0:box.x0 + 160] = True
+    up = upsample(np.full((2, 64, 64), -0.25), box)
+    assert up.shape == (2, H, W)
+    np.testing.assert_allclose(up[:, inside], -0.25)
+    assert (up[:, ~inside] == 0).all()
+    # a linear ramp in crop columns stays linear in full-image columns (bilinear, same pixel convention as paste)
+    ramp = np.broadcast_to(np.arange(64, dtype=np.float64), (1, 64, 64))
+    row = upsample(ramp, box)[0, box.y0 + 80, box.x0 + 5:box.x0 + 155]
+    expected = box.to_crop(np.column_stack([np.arange(box.x0 + 5, box.x0 + 155), np.zeros(150)]))[:, 0]
+    np.testing.assert_allclose(row, expected, atol=1e-9)
+    with pytest.raises(ValueError, match="floats"):
+        upsample(np.zeros((2, 64, 64), dtype=bool), box)
+
+
+def test_a_zero_correction_at_full_resolution_gives_back_the_reference():
+    from partflow_videomodel.reference import refine_full_resolution
+
+    from partflow.types import RGBDVideo
+
+    rgb, depth, mask = scene()
+    rng = np.random.default_rng(4)
+    frames = 3
+    ref_rgb = rng.integers(0, 256, (frames + 1, H, W, 3), dtype=np.uint8)
+    ref_depth = rng.uniform(0.8, 1.6, (frames + 1, H, W)).astype(np.float32)
+    ref_depth[:, :, :20] = 0.0                                                  # no measurement there
+    ref_depth[:, :40, :] = 4.0                                                  # beyond the depth channel's range
+    ref_masks = np.stack([np.roll(mask, 6 * i, axis=1) for i in range(frames + 1)])
+    intr = CameraIntrinsics.from_fovy(45.0, W, H)
+    reference = RGBDVideo(rgb=ref_rgb, depth=ref_depth, intrinsics=intr, world_from_camera=np.eye(4), masks=ref_masks)
+    codec = ChannelCodec.from_frame0(depth, mask, depth_scale=0.3)
+    box = crop_box(mask, 160, size=64)
+    same = refine_full_resolution(reference, np.zeros((5, frames, 64, 64)), box, codec)
+    np.testing.assert_array_equal(same.rgb, ref_rgb[1:])
+    np.testing.assert_array_equal(same.depth, ref_depth[1:])
+    np.testing.assert_array_equal(same.mask, ref_masks[1:])
+    # a uniform depth correction moves the measured, in-range surface by correction x depth_scale inside the box only
+    correction = np.zeros((5, frames, 64, 64))
+    correction[3] = 0.1
+    correction[4] = -2.0                                                        # and removes the part there
+    moved = refine_full_resolution(reference, correction, box, codec)
+    inside = np.zeros((H, W), bool)
+    inside[box.y0:box.y0 + 160, box.x0:box.x0 + 160] = True
+    in_range = inside[None] & (np.abs(ref_depth[1:] - codec.depth_ref) < 0.2)
+    np.testing.assert_allclose(moved.depth[in_range], ref_depth[1:][in_range] + 0.03, atol=1e-5)
+    np.testing.assert_array_equal(moved.depth[:, ~inside], ref_depth[1:, ~inside])
+    assert not moved.mask[:, inside].any() and (moved.mask[:, ~inside] == ref_masks[1:, ~inside]).all()
+    assert (moved.depth[:, :40][inside[None, :40].repeat(frames, 0)] == 4.0).all()   # saturated stays the far wall
+    with pytest.raises(ValueError, match="correction must be"):
+        refine_full_resolution(reference, np.zeros((5, frames + 1, 64, 64)), box, codec)
 
 
 # ----------------------------------------------------------------------------------------------------------------------

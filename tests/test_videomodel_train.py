@@ -322,6 +322,23 @@ def test_a_retrieval_conditioned_model_refines_the_retrieved_demo(tmp_path, suit
     assert torch.allclose(got, data.reference[:3], atol=1e-6) and not torch.allclose(got, expected, atol=1e-2)
     with pytest.raises(ValueError, match="needs a reference"):
         dataclasses.replace(plain_config, reference_residual=True)
+    # its correction added at full resolution, a residual model that corrects (next to) nothing returns the retrieval
+    # generator's video itself; rebuilt from the 64-pixel crop, it returns it only approximately
+    still = tmp_path / "still"
+    train(residual, data_dir, still, steps=1, lr=1e-12, checkpoint_every=1, progress=False, init_from=folder)
+    scene, obs, mask = observation(suite, "slide", "front")
+    try:
+        want = build("retrieval", data=str(data_dir), num_frames=config.frames).generate(obs, scene.task, mask)
+        full = build("regression", checkpoint=str(still)).generate(obs, scene.task, mask)
+        crop = build("regression", checkpoint=str(still), residual_resolution="crop").generate(obs, scene.task, mask)
+    finally:
+        scene.close()
+    np.testing.assert_array_equal(full.rgb, want.rgb)
+    np.testing.assert_array_equal(full.masks, want.masks)
+    np.testing.assert_allclose(full.depth, want.depth, atol=1e-5)
+    assert not np.array_equal(crop.rgb, want.rgb) and not np.array_equal(crop.masks, want.masks)
+    with pytest.raises(ValueError, match="residual_resolution"):
+        build("regression", checkpoint=str(still), residual_resolution="half")
     # trained on, it becomes a generator that retrieves its reference from the training demonstrations
     out = tmp_path / "refine"
     result = train(config, data_dir, out, steps=4, lr=1e-3, checkpoint_every=2, progress=False, init_from=folder)

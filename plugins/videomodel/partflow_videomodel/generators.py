@@ -14,7 +14,9 @@ observation.
 4. the crops are pasted back into the full frame (:func:`~partflow_videomodel.views.paste`): outside the box the future
    equals frame 0. Inside it, a pixel whose predicted depth saturates the depth channel (beyond ``depth_scale`` of the
    part) where frame 0's does too, on the same side, keeps frame 0's depth (the far background), instead of the
-   codec's "no measurement".
+   codec's "no measurement". A residual retrieval-conditioned model with ``residual_resolution = "full"`` instead
+   adds its correction, upsampled, to the full-resolution reference video
+   (:func:`~partflow_videomodel.reference.refine_full_resolution`): outside the box the future is the reference's.
 
 The video has frame 0 (the observation itself, mask = the given part mask) and the model's ``frames`` future frames,
 full-frame intrinsics and pose, predicted per-frame part masks, ``oracle=False``. The checkpoint is loaded once, when
@@ -204,26 +206,36 @@ class LearnedVideoGenerator(VideoGenerator):
             raise InputError(f"cannot crop the observation for the video model {trained.path}: {exc}") from exc
         cond = example.cond[None].to(trained.device)
         task_row = torch.tensor([config.task_index(name)], dtype=torch.long, device=trained.device)
-        reference = None
+        reference, reference_video = None, None
         if self._retriever is not None:
-            from partflow_videomodel.reference import reference_frames
+            from partflow_videomodel.reference import encode_reference, retrieve_reference
 
-            ref, info = reference_frames(self._retriever, observation, name, mask.mask, side, config)
-            reference = ref[None].to(trained.device)
-            self.last_info = {"reference": info}
+            reference_video = retrieve_reference(self._retriever, observation, name, mask.mask, config)
+            reference = encode_reference(reference_video, mask.mask, side, config)[None].to(trained.device)
+            self.last_info = {"reference": dict(self._retriever.last_info)}
         with torch.inference_mode():
             out = self._sample(cond, task_row, reference)[0].float().cpu()      # (5, T, S, S)
-        frames = example.codec.decode(out)
         box = example.box
-        future_rgb = paste(frames.rgb, observation.rgb, box)
-        future_depth = paste(frames.depth.astype(np.float32), depth0, box)
-        future_mask = paste(frames.mask, mask.mask, box)
-        # beyond the depth channel's range (saturated, decoded as "no measurement"): where frame 0 saturates the same
-        # way the surface has not come into range, so it keeps frame 0's depth (the far background stays measured)
-        pred_d, cond_d = out[DEPTH_CHANNEL].numpy(), example.cond[DEPTH_CHANNEL].numpy()[None]
-        static = (np.abs(pred_d) >= 1.0) & (np.abs(cond_d) >= 1.0) & (np.sign(pred_d) == np.sign(cond_d))
-        static_full = paste(static, np.ones(observation.shape, dtype=bool), box)
-        future_depth = np.where(static_full & (future_depth == 0), depth0[None], future_depth)
+        if reference_video is not None and config.reference_residual \
+                and getattr(self.params, "residual_resolution", "crop") == "full":
+            from partflow_videomodel.reference import refine_full_resolution
+
+            assert reference is not None
+            correction = (out - reference[0].float().cpu()).numpy()
+            future = refine_full_resolution(reference_video, correction, box, example.codec)
+            future_rgb, future_depth, future_mask = future.rgb, future.depth, future.mask
+        else:
+            frames = example.codec.decode(out)
+            future_rgb = paste(frames.rgb, observation.rgb, box)
+            future_depth = paste(frames.depth.astype(np.float32), depth0, box)
+            future_mask = paste(frames.mask, mask.mask, box)
+            # beyond the depth channel's range (saturated, decoded as "no measurement"): where frame 0 saturates the
+            # same way the surface has not come into range, so it keeps frame 0's depth (the far background stays
+            # measured)
+            pred_d, cond_d = out[DEPTH_CHANNEL].numpy(), example.cond[DEPTH_CHANNEL].numpy()[None]
+            static = (np.abs(pred_d) >= 1.0) & (np.abs(cond_d) >= 1.0) & (np.sign(pred_d) == np.sign(cond_d))
+            static_full = paste(static, np.ones(observation.shape, dtype=bool), box)
+            future_depth = np.where(static_full & (future_depth == 0), depth0[None], future_depth)
         return RGBDVideo(rgb=np.concatenate([observation.rgb[None], future_rgb]),
                          depth=np.concatenate([depth0[None], future_depth.astype(np.float32)]),
                          intrinsics=observation.intrinsics, world_from_camera=observation.world_from_camera,

@@ -29,11 +29,18 @@ class RegressionGeneratorParams:
     """For a retrieval-conditioned model (``reference = "retrieval"`` in its config): the folder of recorded
     demonstrations its references are retrieved from; empty takes the folder it was trained on (``data.data_dir`` in
     its ``config.json``). Ignored by other models."""
+    residual_resolution: str = "full"
+    """For a residual retrieval-conditioned model (``reference_residual = true``): ``"full"`` adds the network's
+    correction, upsampled, to the full-resolution reference video (where it corrects nothing the video is the
+    retrieved demo itself); ``"crop"`` rebuilds the future from the 64-pixel crop like any other model and pastes it
+    back. Ignored by other models."""
 
     def __post_init__(self) -> None:
         _check_common(self.checkpoint, self.num_frames, self.device)
         if not isinstance(self.reference_data, str):
             raise ValueError(f"reference_data must be a folder path (a string), got {self.reference_data!r}")
+        if self.residual_resolution not in ("full", "crop"):
+            raise ValueError(f"residual_resolution must be 'full' or 'crop', got {self.residual_resolution!r}")
 
 
 @dataclass

@@ -4,7 +4,9 @@ The reference is what the ``retrieval`` generator (:mod:`partflow_registration.r
 the recorded demonstration of the same task and camera whose frame-0 part lies nearest, its part moved onto the
 current one, resampled to the model's ``frames`` future frames. It is cropped and encoded exactly like the model's
 target (the same box around the frame-0 part, the same frame-0 codec), so the network's per-frame input is the
-reference's change from frame 0 and its output the corrected change.
+reference's change from frame 0 and its output the corrected change. A residual model's correction can be added back
+to the full-resolution reference (:func:`refine_full_resolution`) instead of the whole future being rebuilt from the
+64-pixel crop.
 
 In training, each clip's reference comes from the *other* clips of its task and camera (its own file is excluded), as
 at inference, where the evaluation seeds are never among the recorded ones.
@@ -20,8 +22,26 @@ import numpy as np
 import torch
 
 from partflow.errors import ConfigError
-from partflow.types import CameraIntrinsics, Observation, PartMask
+from partflow.types import CameraIntrinsics, Observation, PartMask, RGBDVideo
 from partflow_videomodel.config import ModelConfig
+from partflow_videomodel.normalize import (
+    DEPTH_CHANNEL,
+    MASK_CHANNEL,
+    NUM_CHANNELS,
+    ChannelCodec,
+    Frames,
+    depth_to_unit,
+    mask_to_unit,
+    rgb_to_unit,
+    unit_to_depth,
+    unit_to_mask,
+    unit_to_rgb,
+)
+from partflow_videomodel.views import CropBox, upsample
+
+SATURATION_TOLERANCE = 1e-3
+"""How far (in depth-channel units, 0.3 mm at ``depth_scale`` 0.3 m) a correction must bring a saturated reference
+pixel into the channel's range before it counts as a new surface there."""
 
 
 def make_retriever(data_dir: str | Path, frames: int) -> Any:
@@ -35,19 +55,63 @@ def make_retriever(data_dir: str | Path, frames: int) -> Any:
     return RetrievalGenerator(RetrievalParams(data=str(data_dir), num_frames=int(frames)))
 
 
-def reference_frames(retriever: Any, observation: Observation, task: str, mask: np.ndarray, side: int,
-                     config: ModelConfig, exclude: Collection[str | Path] = ()) -> tuple[torch.Tensor, dict[str, Any]]:
-    """The encoded reference (5, T, S, S) for one observation and part ``mask`` (H, W bool), cropped with ``side``
-    around the mask like the model's input, and what the retriever reported (which demo, the offset)."""
-    from partflow_videomodel.data import encode_frames
-
+def retrieve_reference(retriever: Any, observation: Observation, task: str, mask: np.ndarray, config: ModelConfig,
+                       exclude: Collection[str | Path] = ()) -> RGBDVideo:
+    """The full-resolution reference video (frame 0 + ``config.frames`` future frames) for one observation and part
+    ``mask`` (H, W bool): the retriever's nearest demo moved onto the part."""
     video = retriever.retrieve(observation, task, PartMask(mask=np.asarray(mask, dtype=bool), source="reference"),
                                exclude=exclude)
     if video.num_frames != config.frames + 1:
         raise ValueError(f"the reference has {video.num_frames - 1} future frames, the model {config.frames}")
+    return video
+
+
+def encode_reference(video: RGBDVideo, mask: np.ndarray, side: int, config: ModelConfig) -> torch.Tensor:
+    """A reference video's future frames encoded (5, T, S, S), cropped with ``side`` around the part ``mask`` like the
+    model's input."""
+    from partflow_videomodel.data import encode_frames
+
     example = encode_frames(video.rgb, video.depth, video.masks, video.intrinsics, side, config, mask0=mask)
     assert example.frames is not None
-    return example.frames, dict(retriever.last_info)
+    return example.frames
+
+
+def reference_frames(retriever: Any, observation: Observation, task: str, mask: np.ndarray, side: int,
+                     config: ModelConfig, exclude: Collection[str | Path] = ()) -> tuple[torch.Tensor, dict[str, Any]]:
+    """The encoded reference (5, T, S, S) for one observation and part ``mask`` (H, W bool), cropped with ``side``
+    around the mask like the model's input, and what the retriever reported (which demo, the offset)."""
+    video = retrieve_reference(retriever, observation, task, mask, config, exclude)
+    return encode_reference(video, mask, side, config), dict(retriever.last_info)
+
+
+def refine_full_resolution(reference: RGBDVideo, correction: np.ndarray, box: CropBox,
+                           codec: ChannelCodec) -> Frames:
+    """The reference's future frames with a residual network's ``correction`` (5, T, S, S: its output minus its input,
+    in network channels of the crop ``box``) added at the image's own resolution.
+
+    Each channel of the full-resolution reference is encoded with the clip's frame-0 ``codec``, the correction is
+    upsampled into it (bilinear, :func:`~partflow_videomodel.views.upsample`; nothing changes outside the box) and the
+    sum decoded, so a zero correction gives back the reference exactly (no round trip through the 64-pixel crop). Depth
+    follows the crop-space rule: a pixel whose channel saturates before and after on the same side (beyond the depth
+    channel's range, or no measurement) keeps the reference's depth.
+    """
+    if correction.ndim != 4 or correction.shape[0] != NUM_CHANNELS or correction.shape[1] != reference.num_frames - 1:
+        raise ValueError(f"correction must be ({NUM_CHANNELS}, {reference.num_frames - 1}, S, S), got "
+                         f"{correction.shape}")
+    rgb, depth = reference.rgb[1:], np.asarray(reference.depth[1:], dtype=np.float32)
+    masks = reference.masks[1:] if reference.masks is not None else np.zeros(depth.shape, dtype=bool)
+    up = [upsample(np.asarray(correction[c], dtype=np.float64), box) for c in range(NUM_CHANNELS)]
+    unit_rgb = rgb_to_unit(rgb) + np.stack(up[:3], axis=-1)
+    unit_d0 = depth_to_unit(depth, codec.depth_ref, codec.depth_scale)
+    unit_d = unit_d0 + up[DEPTH_CHANNEL]
+    out_depth = unit_to_depth(unit_d, codec.depth_ref, codec.depth_scale)
+    # float rounding in the network leaves a "zero" correction at +-1e-7: a saturated pixel comes into range only when
+    # the correction brings it there by more than that
+    static = (np.abs(unit_d) >= 1.0 - SATURATION_TOLERANCE) & (np.abs(unit_d0) >= 1.0) \
+        & (np.sign(unit_d) == np.sign(unit_d0))
+    out_depth = np.where(static, depth, out_depth).astype(np.float32)
+    out_mask = unit_to_mask(mask_to_unit(masks) + up[MASK_CHANNEL])
+    return Frames(rgb=unit_to_rgb(unit_rgb), depth=out_depth, mask=out_mask)
 
 
 def clip_observation(rgb: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, world_from_camera: np.ndarray,

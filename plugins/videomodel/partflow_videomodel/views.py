@@ -22,6 +22,7 @@ Resampling
   silhouette, and an invalid centre (0 or NaN) gives an invalid (0) crop pixel.
 * Paste (crop -> full image): bilinear for RGB; bilinear then thresholded at 1/2 for the mask; bilinear for depth where
   the four neighbours are valid and on one surface (within ``depth_edge_m``), else nearest.
+* Upsample (crop -> full image, :func:`upsample`): bilinear for any real-valued channel (a correction), 0 outside the box.
 
 Pixels of a box outside the image (see ``border`` in :func:`crop_box`) are padding: black RGB, invalid depth (0), no mask.
 """
@@ -318,4 +319,28 @@ def paste(view_frames: np.ndarray, full_frame0: np.ndarray, box: CropBox,
         smooth = blend(*t)
         nearest = frames[:, y_near[:, None], x_near[None, :]]
         out[:, ya:yb, xa:xb] = np.where(ok & (spread <= depth_edge_m), smooth, nearest)
+    return out
+
+
+def upsample(view_frames: np.ndarray, box: CropBox) -> np.ndarray:
+    """Bilinear upsampling of real-valued crop frames (N, S, S) into the full image (N, H, W), 0 outside the box (or
+    where it leaves the image): the full-resolution form of a signed quantity, such as a network's correction, that
+    :func:`paste` would mistake for depth or a mask."""
+    view_frames = np.asarray(view_frames)
+    if view_frames.ndim != 3 or view_frames.shape[1:] != (box.size, box.size) \
+            or not np.issubdtype(view_frames.dtype, np.floating):
+        raise ValueError(f"view frames must be (N, {box.size}, {box.size}) floats, got {view_frames.dtype} of shape "
+                         f"{view_frames.shape}")
+    out = np.zeros((view_frames.shape[0], box.image_height, box.image_width), dtype=np.float64)
+    xa, xb = max(box.x0, 0), min(box.x0 + box.side, box.image_width)
+    ya, yb = max(box.y0, 0), min(box.y0 + box.side, box.image_height)
+    if xa >= xb or ya >= yb:
+        return out
+    x_lo, x_hi, fx, _ = _axis_samples(np.arange(xa, xb), box.x0, box)
+    y_lo, y_hi, fy, _ = _axis_samples(np.arange(ya, yb), box.y0, box)
+    fx, fy = fx[None, None, :], fy[None, :, None]
+    v = view_frames.astype(np.float64)
+    t00, t01 = v[:, y_lo[:, None], x_lo[None, :]], v[:, y_lo[:, None], x_hi[None, :]]
+    t10, t11 = v[:, y_hi[:, None], x_lo[None, :]], v[:, y_hi[:, None], x_hi[None, :]]
+    out[:, ya:yb, xa:xb] = (1 - fy) * ((1 - fx) * t00 + fx * t01) + fy * ((1 - fx) * t10 + fx * t11)
     return out
