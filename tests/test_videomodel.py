@@ -575,6 +575,19 @@ def test_upsample_spreads_a_crop_signal_over_its_box_only():
         upsample(np.zeros((2, 64, 64), dtype=bool), box)
 
 
+def test_a_correction_interpolated_in_time_passes_through_the_network_frames():
+    from partflow_videomodel.reference import interpolate_in_time
+
+    rng = np.random.default_rng(5)
+    correction = rng.normal(size=(5, 4, 8, 8))
+    assert interpolate_in_time(correction, 1) is correction
+    dense = interpolate_in_time(correction, 3)
+    assert dense.shape == (5, 12, 8, 8)
+    np.testing.assert_allclose(dense[:, 2::3], correction)                   # frames 3, 6, 9, 12 are the network's
+    np.testing.assert_allclose(dense[:, 0], correction[:, 0] / 3)            # from frame 0, never corrected
+    np.testing.assert_allclose(dense[:, 4], (correction[:, 0] + 2 * correction[:, 1]) / 3)
+
+
 def test_a_zero_correction_at_full_resolution_gives_back_the_reference():
     from partflow_videomodel.reference import refine_full_resolution
 

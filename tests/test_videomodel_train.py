@@ -337,6 +337,22 @@ def test_a_retrieval_conditioned_model_refines_the_retrieved_demo(tmp_path, suit
     np.testing.assert_array_equal(full.masks, want.masks)
     np.testing.assert_allclose(full.depth, want.depth, atol=1e-5)
     assert not np.array_equal(crop.rgb, want.rgb) and not np.array_equal(crop.masks, want.masks)
+    # asked for twice its frames, it refines the retrieval at twice the frames (the correction interpolated in time)
+    scene, obs, mask = observation(suite, "slide", "front")
+    try:
+        dense = build("retrieval", data=str(data_dir), num_frames=2 * config.frames).generate(obs, scene.task, mask)
+        twice = build("regression", checkpoint=str(still), num_frames=2 * config.frames)
+        assert twice.num_frames == 2 * config.frames
+        full2 = twice.generate(obs, scene.task, mask)
+    finally:
+        scene.close()
+    assert full2.num_frames == 2 * config.frames + 1
+    np.testing.assert_array_equal(full2.rgb, dense.rgb)
+    np.testing.assert_allclose(full2.depth, dense.depth, atol=1e-5)
+    with pytest.raises((ConfigError, PluginError), match="a multiple of"):
+        build("regression", checkpoint=str(still), num_frames=2 * config.frames + 1)
+    with pytest.raises((ConfigError, PluginError), match="leave num_frames at 0"):
+        build("regression", checkpoint=str(still), num_frames=2 * config.frames, residual_resolution="crop")
     with pytest.raises(ValueError, match="residual_resolution"):
         build("regression", checkpoint=str(still), residual_resolution="half")
     # trained on, it becomes a generator that retrieves its reference from the training demonstrations

@@ -161,9 +161,17 @@ class LearnedVideoGenerator(VideoGenerator):
             raise CheckpointError(f"{self.trained.path / CONFIG_FILE}: the model was trained with the "
                                   f"{config.objective!r} objective; use the video_generator '{config.objective}' "
                                   f"for it, not '{self.objective}'")
+        full = config.reference_residual and getattr(params, "residual_resolution", "crop") == "full"
+        self._time_factor = 1
+        """Output frames per network frame: > 1 for a residual model refining a denser reference (see ``num_frames``)."""
         if params.num_frames not in (0, config.frames):
-            raise ConfigError(f"num_frames = {params.num_frames}, but the video model {self.trained.path} makes "
-                              f"{config.frames} future frames; leave num_frames at 0 or set it to {config.frames}")
+            if not (full and params.num_frames % config.frames == 0):
+                also = (f", or a multiple of {config.frames} (the reference is then retrieved at that many frames and "
+                        "the correction interpolated in time)") if full else ""
+                raise ConfigError(f"num_frames = {params.num_frames}, but the video model {self.trained.path} makes "
+                                  f"{config.frames} future frames; leave num_frames at 0 or set it to "
+                                  f"{config.frames}{also}")
+            self._time_factor = params.num_frames // config.frames
         self._objective = make_objective(config)
         self.last_info: dict[str, Any] = {}
         self._retriever = None
@@ -176,12 +184,12 @@ class LearnedVideoGenerator(VideoGenerator):
                                   f"demonstrations folder {folder or '(none recorded)'!r} is missing; record it "
                                   f"(`partflow record --suite metaworld --seeds 100-104 --out {folder or 'DIR'}`) or set "
                                   "video_generator.reference_data")
-            self._retriever = make_retriever(folder, config.frames)
+            self._retriever = make_retriever(folder, config.frames * self._time_factor)
 
     @property
     def num_frames(self) -> int:
         """Future frames N of every generated video (it holds N + 1 with frame 0)."""
-        return self.trained.config.frames
+        return self.trained.config.frames * self._time_factor
 
     @abstractmethod
     def _sample(self, cond: torch.Tensor, task: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
@@ -210,18 +218,20 @@ class LearnedVideoGenerator(VideoGenerator):
         if self._retriever is not None:
             from partflow_videomodel.reference import encode_reference, retrieve_reference
 
-            reference_video = retrieve_reference(self._retriever, observation, name, mask.mask, config)
-            reference = encode_reference(reference_video, mask.mask, side, config)[None].to(trained.device)
+            reference_video = retrieve_reference(self._retriever, observation, name, mask.mask, config,
+                                                 factor=self._time_factor)
+            reference = encode_reference(reference_video, mask.mask, side, config,
+                                         every=self._time_factor)[None].to(trained.device)
             self.last_info = {"reference": dict(self._retriever.last_info)}
         with torch.inference_mode():
             out = self._sample(cond, task_row, reference)[0].float().cpu()      # (5, T, S, S)
         box = example.box
         if reference_video is not None and config.reference_residual \
                 and getattr(self.params, "residual_resolution", "crop") == "full":
-            from partflow_videomodel.reference import refine_full_resolution
+            from partflow_videomodel.reference import interpolate_in_time, refine_full_resolution
 
             assert reference is not None
-            correction = (out - reference[0].float().cpu()).numpy()
+            correction = interpolate_in_time((out - reference[0].float().cpu()).numpy(), self._time_factor)
             future = refine_full_resolution(reference_video, correction, box, example.codec)
             future_rgb, future_depth, future_mask = future.rgb, future.depth, future.mask
         else:

@@ -56,22 +56,28 @@ def make_retriever(data_dir: str | Path, frames: int) -> Any:
 
 
 def retrieve_reference(retriever: Any, observation: Observation, task: str, mask: np.ndarray, config: ModelConfig,
-                       exclude: Collection[str | Path] = ()) -> RGBDVideo:
-    """The full-resolution reference video (frame 0 + ``config.frames`` future frames) for one observation and part
-    ``mask`` (H, W bool): the retriever's nearest demo moved onto the part."""
+                       exclude: Collection[str | Path] = (), factor: int = 1) -> RGBDVideo:
+    """The full-resolution reference video (frame 0 + ``factor x config.frames`` future frames) for one observation and
+    part ``mask`` (H, W bool): the retriever's nearest demo moved onto the part. Its every ``factor``-th frame is the
+    ``config.frames``-frame reference (the retriever spreads frames evenly over the demo either way)."""
     video = retriever.retrieve(observation, task, PartMask(mask=np.asarray(mask, dtype=bool), source="reference"),
                                exclude=exclude)
-    if video.num_frames != config.frames + 1:
-        raise ValueError(f"the reference has {video.num_frames - 1} future frames, the model {config.frames}")
+    if video.num_frames != factor * config.frames + 1:
+        raise ValueError(f"the reference has {video.num_frames - 1} future frames, the model {config.frames} "
+                         f"(x {factor})")
     return video
 
 
-def encode_reference(video: RGBDVideo, mask: np.ndarray, side: int, config: ModelConfig) -> torch.Tensor:
-    """A reference video's future frames encoded (5, T, S, S), cropped with ``side`` around the part ``mask`` like the
-    model's input."""
+def encode_reference(video: RGBDVideo, mask: np.ndarray, side: int, config: ModelConfig, every: int = 1) -> torch.Tensor:
+    """A reference video's future frames (every ``every``-th of them) encoded (5, T, S, S), cropped with ``side``
+    around the part ``mask`` like the model's input."""
     from partflow_videomodel.data import encode_frames
 
-    example = encode_frames(video.rgb, video.depth, video.masks, video.intrinsics, side, config, mask0=mask)
+    if video.masks is None:
+        raise ValueError("the reference video has no part masks to encode")
+    keep = np.arange(0, video.num_frames, every)
+    example = encode_frames(video.rgb[keep], video.depth[keep], video.masks[keep], video.intrinsics, side, config,
+                            mask0=mask)
     assert example.frames is not None
     return example.frames
 
@@ -82,6 +88,19 @@ def reference_frames(retriever: Any, observation: Observation, task: str, mask: 
     around the mask like the model's input, and what the retriever reported (which demo, the offset)."""
     video = retrieve_reference(retriever, observation, task, mask, config, exclude)
     return encode_reference(video, mask, side, config), dict(retriever.last_info)
+
+
+def interpolate_in_time(correction: np.ndarray, factor: int) -> np.ndarray:
+    """A correction (C, T, S, S) of frames ``factor, 2 factor, .., T factor`` spread linearly over the frames
+    ``1 .. T factor`` in between (frame 0, the observation, is never corrected): ``factor = 1`` returns it unchanged."""
+    if factor == 1:
+        return correction
+    c, t = correction.shape[:2]
+    known = np.concatenate([np.zeros_like(correction[:, :1]), correction], axis=1)      # frames 0, f, 2f, ..
+    position = np.arange(1, t * factor + 1) / factor
+    lower = np.minimum(np.floor(position).astype(np.int64), t - 1)
+    weight = (position - lower)[None, :, None, None]
+    return (1 - weight) * known[:, lower] + weight * known[:, lower + 1]
 
 
 def refine_full_resolution(reference: RGBDVideo, correction: np.ndarray, box: CropBox,
