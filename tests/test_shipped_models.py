@@ -50,12 +50,13 @@ def test_the_shipped_retrieval_conditioned_model_refines_a_recorded_demo(registr
     suite = registry.get("suite", "metaworld").build()
     demos = tmp_path / "demos"
     record(suite, demos, tasks=["door-open"], cameras=["corner"], seeds=[100, 101], num_frames=8, progress=False)
-    generator = registry.get("video_generator", "regression").build({"checkpoint": str(folder),
-                                                                   "reference_data": str(demos)})
-    observation, mask, video = door_open_future(registry, suite, generator)
-    assert "refining retrieval of door-open/corner/seed_001" in video.source and not video.oracle
-    assert video.num_frames == 9 and video.masks is not None and video.masks[-1].any()
-    np.testing.assert_array_equal(video.rgb[0], observation.rgb)
-    # the door handle moves away from where it started (the demo's motion, as the network passes it on)
-    start = np.argwhere(mask.mask).mean(axis=0)
-    assert np.linalg.norm(np.argwhere(video.masks[-1]).mean(axis=0) - start) > 5.0
+    for resolution in ("crop", "full"):  # the future rebuilt from the crop, or the correction added to the demo
+        generator = registry.get("video_generator", "regression").build(
+            {"checkpoint": str(folder), "reference_data": str(demos), "residual_resolution": resolution})
+        observation, mask, video = door_open_future(registry, suite, generator)
+        assert "refining retrieval of door-open/corner/seed_001" in video.source and not video.oracle
+        assert video.num_frames == 9 and video.masks is not None and video.masks[-1].any()
+        np.testing.assert_array_equal(video.rgb[0], observation.rgb)
+        # the door handle moves away from where it started (the demo's motion, as the network passes it on)
+        start = np.argwhere(mask.mask).mean(axis=0)
+        assert np.linalg.norm(np.argwhere(video.masks[-1]).mean(axis=0) - start) > 5.0, resolution

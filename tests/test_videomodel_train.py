@@ -329,8 +329,8 @@ def test_a_retrieval_conditioned_model_refines_the_retrieved_demo(tmp_path, suit
     scene, obs, mask = observation(suite, "slide", "front")
     try:
         want = build("retrieval", data=str(data_dir), num_frames=config.frames).generate(obs, scene.task, mask)
-        full = build("regression", checkpoint=str(still)).generate(obs, scene.task, mask)
-        crop = build("regression", checkpoint=str(still), residual_resolution="crop").generate(obs, scene.task, mask)
+        full = build("regression", checkpoint=str(still), residual_resolution="full").generate(obs, scene.task, mask)
+        crop = build("regression", checkpoint=str(still)).generate(obs, scene.task, mask)                # the default
     finally:
         scene.close()
     np.testing.assert_array_equal(full.rgb, want.rgb)
@@ -341,7 +341,7 @@ def test_a_retrieval_conditioned_model_refines_the_retrieved_demo(tmp_path, suit
     scene, obs, mask = observation(suite, "slide", "front")
     try:
         dense = build("retrieval", data=str(data_dir), num_frames=2 * config.frames).generate(obs, scene.task, mask)
-        twice = build("regression", checkpoint=str(still), num_frames=2 * config.frames)
+        twice = build("regression", checkpoint=str(still), num_frames=2 * config.frames, residual_resolution="full")
         assert twice.num_frames == 2 * config.frames
         full2 = twice.generate(obs, scene.task, mask)
     finally:
@@ -350,9 +350,9 @@ def test_a_retrieval_conditioned_model_refines_the_retrieved_demo(tmp_path, suit
     np.testing.assert_array_equal(full2.rgb, dense.rgb)
     np.testing.assert_allclose(full2.depth, dense.depth, atol=1e-5)
     with pytest.raises((ConfigError, PluginError), match="a multiple of"):
-        build("regression", checkpoint=str(still), num_frames=2 * config.frames + 1)
+        build("regression", checkpoint=str(still), num_frames=2 * config.frames + 1, residual_resolution="full")
     with pytest.raises((ConfigError, PluginError), match="leave num_frames at 0"):
-        build("regression", checkpoint=str(still), num_frames=2 * config.frames, residual_resolution="crop")
+        build("regression", checkpoint=str(still), num_frames=2 * config.frames)
     with pytest.raises(ValueError, match="residual_resolution"):
         build("regression", checkpoint=str(still), residual_resolution="half")
     # trained on, it becomes a generator that retrieves its reference from the training demonstrations

@@ -29,11 +29,11 @@ class RegressionGeneratorParams:
     """For a retrieval-conditioned model (``reference = "retrieval"`` in its config): the folder of recorded
     demonstrations its references are retrieved from; empty takes the folder it was trained on (``data.data_dir`` in
     its ``config.json``). Ignored by other models."""
-    residual_resolution: str = "full"
-    """For a residual retrieval-conditioned model (``reference_residual = true``): ``"full"`` adds the network's
-    correction, upsampled, to the full-resolution reference video (where it corrects nothing the video is the
-    retrieved demo itself); ``"crop"`` rebuilds the future from the 64-pixel crop like any other model and pastes it
-    back. Ignored by other models."""
+    residual_resolution: str = "crop"
+    """For a residual retrieval-conditioned model (``reference_residual = true``): ``"crop"`` rebuilds the future from
+    the 64-pixel crop like any other model and pastes it back; ``"full"`` adds the network's correction, upsampled, to
+    the full-resolution reference video (where it corrects nothing the video is the retrieved demo itself). Ignored by
+    other models."""
 
     def __post_init__(self) -> None:
         _check_common(self.checkpoint, self.num_frames, self.device)
