@@ -264,6 +264,42 @@ def _axis_samples(full_index: np.ndarray, origin: int, box: CropBox) -> tuple[np
     return lower, upper, frac, nearest
 
 
+@dataclass(frozen=True)
+class _PasteGrid:
+    """Where a box meets its image (rows ``ya:yb``, columns ``xa:xb``) and, per full-image pixel there, its bilinear
+    taps and weights and its nearest pixel in the crop (:func:`_axis_samples`)."""
+
+    ya: int
+    yb: int
+    xa: int
+    xb: int
+    y: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    x: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+    @classmethod
+    def of(cls, box: CropBox) -> _PasteGrid | None:
+        """The grid of ``box``; None where it lies wholly outside the image."""
+        xa, xb = max(box.x0, 0), min(box.x0 + box.side, box.image_width)
+        ya, yb = max(box.y0, 0), min(box.y0 + box.side, box.image_height)
+        if xa >= xb or ya >= yb:
+            return None
+        return cls(ya, yb, xa, xb, _axis_samples(np.arange(ya, yb), box.y0, box),
+                   _axis_samples(np.arange(xa, xb), box.x0, box))
+
+    def taps(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The four bilinear neighbours of every pasted pixel, indexing the last two (row, column) axes."""
+        (y_lo, y_hi, _, _), (x_lo, x_hi, _, _) = self.y, self.x
+        return (frames[..., y_lo[:, None], x_lo[None, :]], frames[..., y_lo[:, None], x_hi[None, :]],
+                frames[..., y_hi[:, None], x_lo[None, :]], frames[..., y_hi[:, None], x_hi[None, :]])
+
+    def blend(self, t00: np.ndarray, t01: np.ndarray, t10: np.ndarray, t11: np.ndarray) -> np.ndarray:
+        fy, fx = self.y[2][:, None], self.x[2][None, :]
+        return (1 - fy) * ((1 - fx) * t00 + fx * t01) + fy * ((1 - fx) * t10 + fx * t11)
+
+    def nearest(self, frames: np.ndarray) -> np.ndarray:
+        return frames[..., self.y[3][:, None], self.x[3][None, :]]
+
+
 def paste(view_frames: np.ndarray, full_frame0: np.ndarray, box: CropBox,
           depth_edge_m: float = DEPTH_EDGE_M) -> np.ndarray:
     """Place crop frames back into the full image: (N, S, S[, 3]) crops + frame 0 (H, W[, 3]) -> (N, H, W[, 3]).
@@ -287,38 +323,23 @@ def paste(view_frames: np.ndarray, full_frame0: np.ndarray, box: CropBox,
                          f"{view_frames.shape[3:]}")
     n = view_frames.shape[0]
     out = np.repeat(full_frame0[None], n, axis=0).astype(view_frames.dtype if is_depth else full_frame0.dtype)
-    xa, xb = max(box.x0, 0), min(box.x0 + box.side, box.image_width)
-    ya, yb = max(box.y0, 0), min(box.y0 + box.side, box.image_height)
-    if xa >= xb or ya >= yb:
+    grid = _PasteGrid.of(box)
+    if grid is None:
         return out
-    x_lo, x_hi, fx, x_near = _axis_samples(np.arange(xa, xb), box.x0, box)
-    y_lo, y_hi, fy, y_near = _axis_samples(np.arange(ya, yb), box.y0, box)
-    fx, fy = fx[None, :], fy[:, None]
-
-    def taps(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The four bilinear neighbours of every pasted pixel, indexing the last two (row, column) axes."""
-        return (frames[..., y_lo[:, None], x_lo[None, :]], frames[..., y_lo[:, None], x_hi[None, :]],
-                frames[..., y_hi[:, None], x_lo[None, :]], frames[..., y_hi[:, None], x_hi[None, :]])
-
-    def blend(t00: np.ndarray, t01: np.ndarray, t10: np.ndarray, t11: np.ndarray) -> np.ndarray:
-        return (1 - fy) * ((1 - fx) * t00 + fx * t01) + fy * ((1 - fx) * t10 + fx * t11)
-
+    region = (slice(None), slice(grid.ya, grid.yb), slice(grid.xa, grid.xb))
     if is_rgb:
-        value = blend(*taps(np.moveaxis(view_frames, -1, 1).astype(np.float64)))           # (N, 3, h, w)
-        out[:, ya:yb, xa:xb] = np.moveaxis(np.clip(np.rint(value), 0, 255).astype(np.uint8), 1, -1)
+        value = grid.blend(*grid.taps(np.moveaxis(view_frames, -1, 1).astype(np.float64)))      # (N, 3, h, w)
+        out[region] = np.moveaxis(np.clip(np.rint(value), 0, 255).astype(np.uint8), 1, -1)
     elif is_mask:
-        value = blend(*taps(view_frames.astype(np.float64)))
-        out[:, ya:yb, xa:xb] = value >= 0.5
+        out[region] = grid.blend(*grid.taps(view_frames.astype(np.float64))) >= 0.5
     else:
         frames = view_frames.astype(np.float64)
         valid = np.isfinite(frames) & (frames > 0)
         frames = np.where(valid, frames, 0.0)
-        t = taps(frames)
-        ok = np.logical_and.reduce(taps(valid))
+        t = grid.taps(frames)
+        ok = np.logical_and.reduce(grid.taps(valid))
         spread = np.maximum.reduce(t) - np.minimum.reduce(t)
-        smooth = blend(*t)
-        nearest = frames[:, y_near[:, None], x_near[None, :]]
-        out[:, ya:yb, xa:xb] = np.where(ok & (spread <= depth_edge_m), smooth, nearest)
+        out[region] = np.where(ok & (spread <= depth_edge_m), grid.blend(*t), grid.nearest(frames))
     return out
 
 
@@ -332,15 +353,7 @@ def upsample(view_frames: np.ndarray, box: CropBox) -> np.ndarray:
         raise ValueError(f"view frames must be (N, {box.size}, {box.size}) floats, got {view_frames.dtype} of shape "
                          f"{view_frames.shape}")
     out = np.zeros((view_frames.shape[0], box.image_height, box.image_width), dtype=np.float64)
-    xa, xb = max(box.x0, 0), min(box.x0 + box.side, box.image_width)
-    ya, yb = max(box.y0, 0), min(box.y0 + box.side, box.image_height)
-    if xa >= xb or ya >= yb:
-        return out
-    x_lo, x_hi, fx, _ = _axis_samples(np.arange(xa, xb), box.x0, box)
-    y_lo, y_hi, fy, _ = _axis_samples(np.arange(ya, yb), box.y0, box)
-    fx, fy = fx[None, None, :], fy[None, :, None]
-    v = view_frames.astype(np.float64)
-    t00, t01 = v[:, y_lo[:, None], x_lo[None, :]], v[:, y_lo[:, None], x_hi[None, :]]
-    t10, t11 = v[:, y_hi[:, None], x_lo[None, :]], v[:, y_hi[:, None], x_hi[None, :]]
-    out[:, ya:yb, xa:xb] = (1 - fy) * ((1 - fx) * t00 + fx * t01) + fy * ((1 - fx) * t10 + fx * t11)
+    grid = _PasteGrid.of(box)
+    if grid is not None:
+        out[:, grid.ya:grid.yb, grid.xa:grid.xb] = grid.blend(*grid.taps(view_frames.astype(np.float64)))
     return out
