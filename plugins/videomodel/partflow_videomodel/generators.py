@@ -162,6 +162,8 @@ class LearnedVideoGenerator(VideoGenerator):
                                   f"{config.objective!r} objective; use the video_generator '{config.objective}' "
                                   f"for it, not '{self.objective}'")
         full = config.reference_residual and getattr(params, "residual_resolution", "crop") == "full"
+        self._full_resolution = bool(full)
+        """The correction is added to the full-resolution reference (a residual model, ``residual_resolution``)."""
         self._time_factor = 1
         """Output frames per network frame: > 1 for a residual model refining a denser reference (see ``num_frames``)."""
         if params.num_frames not in (0, config.frames):
@@ -226,8 +228,7 @@ class LearnedVideoGenerator(VideoGenerator):
         with torch.inference_mode():
             out = self._sample(cond, task_row, reference)[0].float().cpu()      # (5, T, S, S)
         box = example.box
-        if reference_video is not None and config.reference_residual \
-                and getattr(self.params, "residual_resolution", "crop") == "full":
+        if reference_video is not None and self._full_resolution:
             from partflow_videomodel.reference import interpolate_in_time, refine_full_resolution
 
             assert reference is not None
