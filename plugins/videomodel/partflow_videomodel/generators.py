@@ -42,7 +42,7 @@ from partflow.types import Observation, PartMask, RGBDVideo
 from partflow_videomodel.checkpoint import CONFIG_FILE, WEIGHTS_FILE, CheckpointError, load_trained
 from partflow_videomodel.config import ModelConfig
 from partflow_videomodel.data import encode_frames
-from partflow_videomodel.normalize import DEPTH_CHANNEL
+from partflow_videomodel.normalize import DEPTH_CHANNEL, saturated_alike
 from partflow_videomodel.objectives import make_objective
 from partflow_videomodel.params import DiffusionGeneratorParams, RegressionGeneratorParams
 from partflow_videomodel.views import paste
@@ -240,11 +240,8 @@ class LearnedVideoGenerator(VideoGenerator):
             future_rgb = paste(frames.rgb, observation.rgb, box)
             future_depth = paste(frames.depth.astype(np.float32), depth0, box)
             future_mask = paste(frames.mask, mask.mask, box)
-            # beyond the depth channel's range (saturated, decoded as "no measurement"): where frame 0 saturates the
-            # same way the surface has not come into range, so it keeps frame 0's depth (the far background stays
-            # measured)
-            pred_d, cond_d = out[DEPTH_CHANNEL].numpy(), example.cond[DEPTH_CHANNEL].numpy()[None]
-            static = (np.abs(pred_d) >= 1.0) & (np.abs(cond_d) >= 1.0) & (np.sign(pred_d) == np.sign(cond_d))
+            # beyond the depth channel's range (decoded as "no measurement") where frame 0 is too: frame 0's depth
+            static = saturated_alike(out[DEPTH_CHANNEL].numpy(), example.cond[DEPTH_CHANNEL].numpy()[None])
             static_full = paste(static, np.ones(observation.shape, dtype=bool), box)
             future_depth = np.where(static_full & (future_depth == 0), depth0[None], future_depth)
         return RGBDVideo(rgb=np.concatenate([observation.rgb[None], future_rgb]),

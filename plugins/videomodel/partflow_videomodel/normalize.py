@@ -92,6 +92,14 @@ def unit_to_mask(x: np.ndarray) -> np.ndarray:
     return np.asarray(x) > 0
 
 
+def saturated_alike(x: np.ndarray, before: np.ndarray, tolerance: float = 0.0) -> np.ndarray:
+    """Where the depth channel ``x`` saturates (``|x| >= 1 - tolerance``) on the same side as ``before`` does
+    (``|before| >= 1``): the surface has not come into the channel's range, so the caller keeps ``before``'s depth (the
+    far background stays measured) instead of decoding "no measurement"."""
+    x, before = np.asarray(x), np.asarray(before)
+    return (np.abs(x) >= 1.0 - tolerance) & (np.abs(before) >= 1.0) & (np.sign(x) == np.sign(before))
+
+
 def _check_depth_args(depth_ref: float, scale: float) -> None:
     if not (np.isfinite(depth_ref) and depth_ref > 0):
         raise ValueError(f"reference depth must be a positive number of metres, got {depth_ref}")

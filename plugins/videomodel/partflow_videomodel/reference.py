@@ -33,6 +33,7 @@ from partflow_videomodel.normalize import (
     depth_to_unit,
     mask_to_unit,
     rgb_to_unit,
+    saturated_alike,
     unit_to_depth,
     unit_to_mask,
     unit_to_rgb,
@@ -95,7 +96,7 @@ def interpolate_in_time(correction: np.ndarray, factor: int) -> np.ndarray:
     ``1 .. T factor`` in between (frame 0, the observation, is never corrected): ``factor = 1`` returns it unchanged."""
     if factor == 1:
         return correction
-    c, t = correction.shape[:2]
+    t = correction.shape[1]
     known = np.concatenate([np.zeros_like(correction[:, :1]), correction], axis=1)      # frames 0, f, 2f, ..
     position = np.arange(1, t * factor + 1) / factor
     lower = np.minimum(np.floor(position).astype(np.int64), t - 1)
@@ -117,8 +118,9 @@ def refine_full_resolution(reference: RGBDVideo, correction: np.ndarray, box: Cr
     if correction.ndim != 4 or correction.shape[0] != NUM_CHANNELS or correction.shape[1] != reference.num_frames - 1:
         raise ValueError(f"correction must be ({NUM_CHANNELS}, {reference.num_frames - 1}, S, S), got "
                          f"{correction.shape}")
-    rgb, depth = reference.rgb[1:], np.asarray(reference.depth[1:], dtype=np.float32)
-    masks = reference.masks[1:] if reference.masks is not None else np.zeros(depth.shape, dtype=bool)
+    if reference.masks is None:
+        raise ValueError("the reference video has no part masks to refine")
+    rgb, depth, masks = reference.rgb[1:], np.asarray(reference.depth[1:], dtype=np.float32), reference.masks[1:]
     up = [upsample(np.asarray(correction[c], dtype=np.float64), box) for c in range(NUM_CHANNELS)]
     unit_rgb = rgb_to_unit(rgb) + np.stack(up[:3], axis=-1)
     unit_d0 = depth_to_unit(depth, codec.depth_ref, codec.depth_scale)
@@ -126,8 +128,7 @@ def refine_full_resolution(reference: RGBDVideo, correction: np.ndarray, box: Cr
     out_depth = unit_to_depth(unit_d, codec.depth_ref, codec.depth_scale)
     # float rounding in the network leaves a "zero" correction at +-1e-7: a saturated pixel comes into range only when
     # the correction brings it there by more than that
-    static = (np.abs(unit_d) >= 1.0 - SATURATION_TOLERANCE) & (np.abs(unit_d0) >= 1.0) \
-        & (np.sign(unit_d) == np.sign(unit_d0))
+    static = saturated_alike(unit_d, unit_d0, SATURATION_TOLERANCE)
     out_depth = np.where(static, depth, out_depth).astype(np.float32)
     out_mask = unit_to_mask(mask_to_unit(masks) + up[MASK_CHANNEL])
     return Frames(rgb=unit_to_rgb(unit_rgb), depth=out_depth, mask=out_mask)
