@@ -111,6 +111,10 @@ def cmd_record(args: argparse.Namespace) -> int:
         close = getattr(suite, "close", None)
         if callable(close):
             close()
+    if summary.failed:
+        names = ", ".join(p.relative_to(Path(args.out)).as_posix() for p in summary.failed)
+        print(f"the scripted expert failed in {len(summary.failed)} episode(s), recorded as no demonstration "
+              f"('expert-failed' in the manifest): {names}")
     print(f"{len(summary.recorded)} clips recorded, {len(summary.skipped)} skipped (already valid) in "
           f"{summary.wall_time_s:.1f} s. Outputs: {args.out}/<task>/<camera>/seed_NNNNN.h5, {summary.manifest}")
     return 0

@@ -394,6 +394,9 @@ class RecordSummary:
     skipped: list[Path]
     manifest: Path
     wall_time_s: float
+    failed: list[Path] = field(default_factory=list)
+    """Episodes whose scripted expert did not succeed: no clip is written for them (a failed rollout is no
+    demonstration: a retrieval of it, or a model trained on it, would plan the failure)."""
 
     @property
     def clips(self) -> list[Path]:
@@ -423,6 +426,13 @@ def generator_future(generator: VideoGenerator) -> FutureFn:
 
 def _oracle_future(scene: Scene, camera: str, num_frames: int) -> RGBDVideo:
     return scene.oracle_future(camera, num_frames)
+
+
+def _expert_failed(scene: Scene) -> bool:
+    """Whether the scene's last oracle future came from a scripted expert that did not succeed (its
+    ``last_oracle_info["expert_success"]`` is False; a scene that does not say is taken at its word)."""
+    info = getattr(scene, "last_oracle_info", None)
+    return isinstance(info, dict) and info.get("expert_success") is False
 
 
 def _masks_of(video: RGBDVideo, scene: Scene, camera: str) -> np.ndarray:
@@ -457,7 +467,9 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
     for its oracle future (``scene.oracle_future(camera, num_frames)``), a :class:`VideoGenerator` is run on the
     scene's observation (see :func:`generator_future`), a callable is called as ``generator(scene, camera,
     num_frames)``. ``tasks``/``cameras`` default to all of the suite's. Resumable: a clip file that exists and reads
-    back valid, of the same suite, episode and length, is skipped; a damaged or stale one is recorded again.
+    back valid, of the same suite, episode and length, is skipped; a damaged or stale one is recorded again. An
+    oracle future whose scripted expert failed (the scene's ``last_oracle_info["expert_success"]`` is False) is no
+    demonstration: no clip is written for it and the manifest marks it ``expert-failed``.
     ``out_dir/manifest.json`` is (re)written at the end. Seeds in ``forbidden_seeds`` (default: the suite's
     evaluation seeds, :data:`EVAL_SEEDS`) are refused before anything is rendered.
     """
@@ -488,6 +500,7 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
     out_dir.mkdir(parents=True, exist_ok=True)
     recorded: list[Path] = []
     skipped: list[Path] = []
+    failed: list[Path] = []
     entries: list[dict[str, Any]] = []
     bar = None
     if progress:
@@ -519,6 +532,15 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
                         else:
                             scene.reset(seed)
                             video = future(scene, camera, num_frames)
+                            if generator is None and _expert_failed(scene):
+                                path.unlink(missing_ok=True)              # a stale clip of this episode must go too
+                                failed.append(path)
+                                entries.append({"path": path.relative_to(out_dir).as_posix(), "task": task,
+                                                "camera": camera, "seed": seed, "frames": num_frames + 1,
+                                                "status": "expert-failed"})
+                                if bar is not None:
+                                    bar.update(1)
+                                continue
                             if video.num_frames != num_frames + 1:
                                 raise DatasetError(f"{task}/{camera}/seed {seed}: the generator made "
                                                    f"{video.num_frames} frames, {num_frames + 1} were asked "
@@ -541,9 +563,9 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
     manifest = write_manifest(out_dir, {
         "format_version": FORMAT_VERSION, "suite": name, "suite_params": _params_dict(suite), "num_frames": num_frames,
         "tasks": tasks, "cameras": sorted({e["camera"] for e in entries}), "seeds": seeds,
-        "recorded": len(recorded), "skipped": len(skipped), "wall_time_s": round(wall, 3), "created": _now(),
-        "clips": entries})
-    return RecordSummary(recorded, skipped, manifest, wall)
+        "recorded": len(recorded), "skipped": len(skipped), "expert_failed": len(failed), "wall_time_s": round(wall, 3),
+        "created": _now(), "clips": entries})
+    return RecordSummary(recorded, skipped, manifest, wall, failed)
 
 
 def _params_dict(suite: Suite) -> dict[str, Any]:

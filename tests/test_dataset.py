@@ -236,6 +236,35 @@ def test_record_and_resume(tmp_path, testscene_suite):
     assert read_clip(damaged).seed == 101
 
 
+def test_record_writes_no_clip_of_a_failed_expert(tmp_path, testscene_suite, monkeypatch):
+    probe = testscene_suite.make_scene("slide")
+    scene_cls = type(probe)
+    probe.close()
+    original = scene_cls.oracle_future
+
+    def future_with_expert_flag(self, camera, n, **options):
+        video = original(self, camera, n, **options)
+        self.last_oracle_info = {"expert_success": self.seed != 101}      # the expert fails on seed 101
+        return video
+
+    monkeypatch.setattr(scene_cls, "oracle_future", future_with_expert_flag)
+    out = tmp_path / "demos"
+    stale = clip_path(out, "slide", "front", 101)                          # an earlier clip of that episode goes too
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"not a clip")
+    summary = record(testscene_suite, out, tasks=["slide"], cameras=["front"], seeds=[100, 101, 102], num_frames=3,
+                     progress=False)
+    assert summary.failed == [stale] and not stale.exists()
+    assert list_clips(out) == sorted(summary.recorded) == [clip_path(out, "slide", "front", s) for s in (100, 102)]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["expert_failed"] == 1 and manifest["recorded"] == 2
+    assert [c["status"] for c in manifest["clips"]] == ["recorded", "expert-failed", "recorded"]
+    # a generated future (not an oracle's) is written whatever the scene says of its expert
+    generated = record(testscene_suite, tmp_path / "other", generator=lambda sc, cam, n: sc.oracle_future(cam, n),
+                       tasks=["slide"], cameras=["front"], seeds=[101], num_frames=3, progress=False)
+    assert len(generated.recorded) == 1 and not generated.failed
+
+
 def test_record_checks_its_inputs(tmp_path, testscene_suite):
     with pytest.raises(ConfigError, match="unknown task"):
         record(testscene_suite, tmp_path, tasks=["nope"], seeds=[1], progress=False)
