@@ -345,6 +345,44 @@ def test_whole_frame_targets_are_the_frames_themselves(objective):
     assert torch.allclose(out, frames, atol=1e-5)
 
 
+@pytest.mark.parametrize("objective", [RegressionObjective(mask_channel=False),
+                                       DiffusionObjective(prediction="x0", mask_channel=False)])
+def test_without_the_mask_channel_the_network_neither_sees_nor_predicts_a_mask(objective):
+    _, cond, frames, task = encoded_square()
+    seen = []
+
+    class Perfect(torch.nn.Module):                                        # returns the RGB-D change, records its inputs
+        frames = 4
+
+        def forward(self, x, cond_, task_, timestep=None):
+            seen.append(cond_.clone())
+            change = frames - cond[:, :, None]
+            change[:, MASK_CHANNEL] = 0.0                                   # no mask motion to predict
+            return change
+
+    loss = objective.loss(Perfect(), cond, frames, task, generator=torch.Generator().manual_seed(0))
+    assert loss.item() < 1e-10                                             # the moving mask is not in the target
+    out = objective.generate(Perfect(), cond, task, steps=2, generator=torch.Generator().manual_seed(0))
+    assert all(torch.all(c[:, MASK_CHANNEL] == -1.0) for c in seen)        # the condition's mask is hidden
+    assert torch.allclose(out[:, :MASK_CHANNEL], frames[:, :MASK_CHANNEL], atol=1e-5)
+    assert torch.all(out[:, MASK_CHANNEL] == -1.0)                         # no part mask comes out
+    assert cond[0, MASK_CHANNEL].max() == 1.0                               # the caller's tensors are left alone
+    # the loss still weighs the recorded part's pixels: an error there costs more than the same error elsewhere
+    def off_by(where):
+        class Off(Perfect):
+            def forward(self, x, cond_, task_, timestep=None):
+                out_ = super().forward(x, cond_, task_, timestep)
+                out_[:, 0][:, :, where] += 0.5
+                return out_
+        return objective.loss(Off(), cond, frames, task, generator=torch.Generator().manual_seed(0)).item()
+
+    part = torch.zeros(16, 16, dtype=torch.bool)
+    part[6:10, 3:7] = True                                                  # the square at frame 0
+    far = torch.zeros(16, 16, dtype=torch.bool)
+    far[12:16, 12:16] = True
+    assert off_by(part) > 2 * off_by(far)
+
+
 def test_make_objective_follows_the_config():
     assert isinstance(make_objective(ModelConfig()), RegressionObjective)
     diffusion = make_objective(ModelConfig(objective="diffusion", train_timesteps=50, part_weight=2.0))
@@ -353,6 +391,8 @@ def test_make_objective_follows_the_config():
     assert x0.prediction == "x0" and x0.weighting == "frame"
     assert make_objective(ModelConfig(loss_weighting="frame")).weighting == "frame"
     assert make_objective(ModelConfig(target="frames")).target == "frames"
+    assert not make_objective(ModelConfig(mask_channel=False)).mask_channel
+    assert not make_objective(ModelConfig(objective="diffusion", mask_channel=False)).mask_channel
     for bad in ({"loss_weighting": "all"}, {"prediction": "eps"}, {"view": "robot"}, {"target": "flow"}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             ModelConfig(**bad)
@@ -640,7 +680,8 @@ def test_config_json_round_trip_and_validation():
     with pytest.raises(ValueError, match="'depth_sacle'"):
         ModelConfig.from_dict({"depth_sacle": 0.3})
     for bad in ({"size": 30, "channels": [8, 16, 32]}, {"objective": "gan"}, {"num_tasks": 2, "task_names": ["a"]},
-                {"depth_scale": 0.0}, {"frames": 0}, {"channels": []}, {"task_names": ["a", "a"], "num_tasks": 2}):
+                {"depth_scale": 0.0}, {"frames": 0}, {"channels": []}, {"task_names": ["a", "a"], "num_tasks": 2},
+                {"mask_channel": "no"}):
         with pytest.raises(ValueError):
             ModelConfig.from_dict(bad)
 

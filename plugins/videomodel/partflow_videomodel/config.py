@@ -66,6 +66,12 @@ class ModelConfig:
     is added to the reference's change (the network predicts the correction; its zero-initialised head makes an
     untrained network return the reference exactly, and under doubt the optimum stays near the sharp reference instead
     of an average of the motions the network has seen)."""
+    mask_channel: bool = True
+    """True: the part mask is a channel beside RGB and depth, in the condition, the reference and the output (the
+    generated video carries per-frame part masks). False (the design ablation): the network never sees a mask (those
+    channels are held at "no part" in its inputs and targets) and the generated video has none, so it needs a tracker
+    that follows the image (``rgbd-rigid``, ``lk-robust``) instead of ``registration``. The loss still weights the
+    part's pixels by the recorded masks."""
 
     def __post_init__(self) -> None:
         self.channels = tuple(self.channels)
@@ -112,6 +118,8 @@ class ModelConfig:
                              "per-frame input is the noisy sample)")
         if not isinstance(self.reference_residual, bool):
             raise ValueError(f"reference_residual must be true or false, got {self.reference_residual!r}")
+        if not isinstance(self.mask_channel, bool):
+            raise ValueError(f"mask_channel must be true or false, got {self.mask_channel!r}")
         if self.reference_residual and self.reference == "none":
             raise ValueError("reference_residual = true needs a reference (reference = 'retrieval')")
         if self.train_timesteps < 2:

@@ -19,7 +19,8 @@ observation.
    (:func:`~partflow_videomodel.reference.refine_full_resolution`): outside the box the future is the reference's.
 
 The video has frame 0 (the observation itself, mask = the given part mask) and the model's ``frames`` future frames,
-full-frame intrinsics and pose, predicted per-frame part masks, ``oracle=False``. The checkpoint is loaded once, when
+full-frame intrinsics and pose, predicted per-frame part masks (none from a model trained without the mask channel,
+``mask_channel = false``), ``oracle=False``. The checkpoint is loaded once, when
 the backend is built (a missing, corrupt or mismatched one is a
 :class:`~partflow_videomodel.checkpoint.CheckpointError` naming the file), and shared between backends of the same
 folder and device.
@@ -244,10 +245,12 @@ class LearnedVideoGenerator(VideoGenerator):
             static = saturated_alike(out[DEPTH_CHANNEL].numpy(), example.cond[DEPTH_CHANNEL].numpy()[None])
             static_full = paste(static, np.ones(observation.shape, dtype=bool), box)
             future_depth = np.where(static_full & (future_depth == 0), depth0[None], future_depth)
+        # a model without a mask channel (the ablation) predicts none: the video carries no masks rather than empty ones
+        masks = np.concatenate([mask.mask[None], future_mask]) if config.mask_channel else None
         return RGBDVideo(rgb=np.concatenate([observation.rgb[None], future_rgb]),
                          depth=np.concatenate([depth0[None], future_depth.astype(np.float32)]),
                          intrinsics=observation.intrinsics, world_from_camera=observation.world_from_camera,
-                         masks=np.concatenate([mask.mask[None], future_mask]), source=self._source(), oracle=False)
+                         masks=masks, source=self._source(), oracle=False)
 
     def _source(self) -> str:
         if self._retriever is None:

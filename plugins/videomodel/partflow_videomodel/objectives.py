@@ -8,6 +8,8 @@ return frames (``cond + change``, clipped to [-1, 1]) that :meth:`ChannelCodec.d
 and a bool mask.
 
 ``target = "frames"`` (the design ablation) makes both predict the future frames themselves instead of the change.
+``mask_channel = False`` (the other ablation) holds the mask channel at "no part" (-1) in every input and target, so
+the network neither sees nor predicts a mask; the loss weights still come from the recorded masks.
 
 Shapes: ``cond`` (B, 5, H, W) frame 0, ``frames`` (B, 5, T, H, W) the future frames, ``task`` (B,) long.
 """
@@ -49,6 +51,13 @@ def part_weights(cond: torch.Tensor, frames: torch.Tensor, part_weight: float, w
     return (1.0 + (part_weight - 1.0) * union.to(frames.dtype))[:, None, None]
 
 
+def hide_mask(x: torch.Tensor) -> torch.Tensor:
+    """``x`` (B, 5, ...) with its mask channel held at -1 ("no part"): what a network without a mask channel sees."""
+    out = x.clone()
+    out[:, MASK_CHANNEL] = -1.0
+    return out
+
+
 def _check(cond: torch.Tensor, frames: torch.Tensor | None, task: torch.Tensor) -> None:
     if cond.ndim != 4:
         raise ValueError(f"cond must be (B, C, H, W), got {tuple(cond.shape)}")
@@ -77,6 +86,8 @@ class RegressionObjective:
     target: str = "change"
     residual: bool = False
     """With a reference: the network's output is added to its input (the reference), i.e. it predicts the correction."""
+    mask_channel: bool = True
+    """False: the mask channel is held at "no part" in the condition, the reference and the target (see the module)."""
     name = "regression"
 
     def __post_init__(self) -> None:
@@ -107,10 +118,13 @@ class RegressionObjective:
         """Weighted mean absolute error of the predicted change (``generator`` is unused; it keeps the signature;
         ``reference``: see :meth:`network_input`)."""
         _check(cond, frames, task)
-        change = frames if self.target == "frames" else frames - cond[:, :, None]
-        pred = self._output(model, self.network_input(cond, tuple(frames.shape), reference), cond, task)
         w = part_weights(cond, frames, self.part_weight, self.weighting)
         w = w.expand(-1, -1, frames.shape[2], -1, -1)
+        if not self.mask_channel:
+            cond, frames = hide_mask(cond), hide_mask(frames)
+            reference = None if reference is None else hide_mask(reference)
+        change = frames if self.target == "frames" else frames - cond[:, :, None]
+        pred = self._output(model, self.network_input(cond, tuple(frames.shape), reference), cond, task)
         return (w * (pred - change).abs()).mean() / w.mean()
 
     @torch.no_grad()
@@ -118,6 +132,9 @@ class RegressionObjective:
                 reference: torch.Tensor | None = None) -> torch.Tensor:
         """The future frames (B, 5, T, H, W): frame 0 plus the predicted change, clipped to [-1, 1]."""
         _check(cond, None, task)
+        if not self.mask_channel:
+            cond = hide_mask(cond)
+            reference = None if reference is None else hide_mask(reference)
         out = self._output(model, self.network_input(cond, _future_shape(model, cond), reference), cond, task)
         return (out if self.target == "frames" else cond[:, :, None] + out).clamp(-1.0, 1.0)
 
@@ -143,7 +160,7 @@ class DiffusionObjective:
     name = "diffusion"
 
     def __init__(self, timesteps: int = 100, part_weight: float = 5.0, weighting: str = "union",
-                 prediction: str = "v", target: str = "change") -> None:
+                 prediction: str = "v", target: str = "change", mask_channel: bool = True) -> None:
         if timesteps < 2:
             raise ValueError(f"timesteps must be >= 2, got {timesteps}")
         if not part_weight >= 1:
@@ -154,6 +171,7 @@ class DiffusionObjective:
             raise ValueError(f"target must be 'change' or 'frames', got {target!r}")
         self.timesteps, self.part_weight = int(timesteps), float(part_weight)
         self.weighting, self.prediction, self.target = weighting, prediction, target
+        self.mask_channel = bool(mask_channel)
         part_weights(torch.zeros(1, 5, 1, 1), torch.zeros(1, 5, 1, 1, 1), self.part_weight, self.weighting)  # checks
         self.alpha_bar = cosine_alpha_bar(self.timesteps)
 
@@ -174,13 +192,15 @@ class DiffusionObjective:
         and noise). A ``reference`` is refused: a diffusion network's per-frame input is the noisy sample."""
         _no_reference(reference)
         _check(cond, frames, task)
+        w = part_weights(cond, frames, self.part_weight, self.weighting).expand(-1, -1, frames.shape[2], -1, -1)
+        if not self.mask_channel:
+            cond, frames = hide_mask(cond), hide_mask(frames)
         x0 = frames if self.target == "frames" else frames - cond[:, :, None]
         t = torch.randint(0, self.timesteps, (x0.shape[0],), generator=generator, device=x0.device)
         noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
         x_t, v = self.q_sample(x0, t, noise)
         pred = model(x_t, cond, task, t)
         goal = x0 if self.prediction == "x0" else v
-        w = part_weights(cond, frames, self.part_weight, self.weighting).expand(-1, -1, frames.shape[2], -1, -1)
         return (w * (pred - goal) ** 2).mean() / w.mean()
 
     def clean_estimate(self, model_out: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -206,6 +226,8 @@ class DiffusionObjective:
         Each step's estimate of the change is clipped to the range that keeps ``cond + change`` in [-1, 1].
         """
         _check(cond, None, task)
+        if not self.mask_channel:
+            cond = hide_mask(cond)
         shape = _future_shape(model, cond)
         base = torch.zeros_like(cond) if self.target == "frames" else cond
         lo, hi = (-1.0 - base)[:, :, None], (1.0 - base)[:, :, None]
@@ -236,9 +258,11 @@ def make_objective(config: ModelConfig) -> Objective:
     """The objective a :class:`~partflow_videomodel.config.ModelConfig` names."""
     if config.objective == "regression":
         return RegressionObjective(part_weight=config.part_weight, weighting=config.loss_weighting,
-                                   target=config.target, residual=config.reference_residual)
+                                   target=config.target, residual=config.reference_residual,
+                                   mask_channel=config.mask_channel)
     return DiffusionObjective(timesteps=config.train_timesteps, part_weight=config.part_weight,
-                              weighting=config.loss_weighting, prediction=config.prediction, target=config.target)
+                              weighting=config.loss_weighting, prediction=config.prediction, target=config.target,
+                              mask_channel=config.mask_channel)
 
 
 def decode_batch(x: torch.Tensor, codecs: Sequence[ChannelCodec], saturation: float = 1.0) -> list[Frames]:

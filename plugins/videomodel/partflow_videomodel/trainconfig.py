@@ -17,6 +17,7 @@ view = "part"                  # "part" (crop around the part) or "scene" (the w
 target = "change"              # "change" (from frame 0) or "frames" (the frames themselves; an ablation)
 reference = "none"             # regression only: "none" or "retrieval" (refine the retrieved demonstration of --data)
 reference_residual = false     # with a reference: the output is added to the reference's change (the correction)
+mask_channel = true            # false: no part-mask channel in or out (an ablation; track with rgbd-rigid)
 seed = 0                       # weights, batches and noise
 task_names = []                # tasks to train on; empty: every task in --data
 
