@@ -40,12 +40,13 @@ def test_the_shipped_models_generate_a_full_frame_future(registry, one_torch_thr
     assert video.masks[1].any() and video.masks[-1].any()  # the part is still there at the first and the last frame
 
 
-def test_the_shipped_retrieval_conditioned_model_refines_a_recorded_demo(registry, one_torch_thread, tmp_path):
-    """The retrieval-conditioned regression model, its references retrieved from two demos recorded here (seeds
-    outside the evaluation's 0-24)."""
+@pytest.mark.parametrize("name", ["metaworld-regression-retrieval", "metaworld-regression-retrieval-20demos"])
+def test_the_shipped_retrieval_conditioned_models_refine_a_recorded_demo(registry, one_torch_thread, tmp_path, name):
+    """The retrieval-conditioned regression models (trained on 5 and on 20 demonstrations per task and camera), their
+    references retrieved from two demos recorded here (seeds outside the evaluation's 0-24)."""
     from partflow.dataset import record
 
-    folder = CHECKPOINTS / "metaworld-regression-retrieval"
+    folder = CHECKPOINTS / name
     assert (folder / "model.safetensors").stat().st_size < 20 * 2**20
     suite = registry.get("suite", "metaworld").build()
     demos = tmp_path / "demos"
