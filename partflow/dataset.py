@@ -535,21 +535,17 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
                             if generator is None and _expert_failed(scene):
                                 path.unlink(missing_ok=True)              # a stale clip of this episode must go too
                                 failed.append(path)
-                                entries.append({"path": path.relative_to(out_dir).as_posix(), "task": task,
-                                                "camera": camera, "seed": seed, "frames": num_frames + 1,
-                                                "status": "expert-failed"})
-                                if bar is not None:
-                                    bar.update(1)
-                                continue
-                            if video.num_frames != num_frames + 1:
+                                status = "expert-failed"
+                            elif video.num_frames != num_frames + 1:
                                 raise DatasetError(f"{task}/{camera}/seed {seed}: the generator made "
                                                    f"{video.num_frames} frames, {num_frames + 1} were asked "
                                                    f"(num_frames={num_frames}); set its num_frames to match")
-                            clip = Clip.from_video(video, suite=name, task=task, sentence=scene.task, camera=camera,
-                                                   seed=seed, masks=_masks_of(video, scene, camera))
-                            write_clip(path, clip)
-                            recorded.append(path)
-                            status = "recorded"
+                            else:
+                                clip = Clip.from_video(video, suite=name, task=task, sentence=scene.task,
+                                                       camera=camera, seed=seed, masks=_masks_of(video, scene, camera))
+                                write_clip(path, clip)
+                                recorded.append(path)
+                                status = "recorded"
                         entries.append({"path": path.relative_to(out_dir).as_posix(), "task": task, "camera": camera,
                                         "seed": seed, "frames": num_frames + 1, "status": status})
                         if bar is not None:
