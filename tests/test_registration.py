@@ -415,3 +415,29 @@ def test_retrieval_can_leave_files_out(demos):
     with pytest.raises(DatasetError, match="is left once 3 excluded file"):
         generator.retrieve(obs, scene.task, part, exclude=list_clips(root, tasks=["slide"]))
     scene.close()
+
+
+def test_retrieval_bends_the_demo_onto_a_goal(demos):
+    """``retrieve(goal=...)``: the part ends at the goal, leaves as the demo did, and the correction grows with the
+    path the demo's part has travelled."""
+    from partflow_registration.retrieval import RetrievalGenerator
+
+    suite, root = demos
+    scene, obs, part = _current(suite, "slide")
+    generator = RetrievalGenerator(RetrievalParams(data=str(root)))
+    plain = generator.generate(obs, scene.task, part)
+    demo = generator.last_info["demo"]
+    cents = [_centroid(plain.depth[k], plain.masks[k], plain.intrinsics, plain.world_from_camera)
+             for k in range(plain.num_frames)]
+    correction = np.array([0.03, -0.02, 0.01])
+    bent = generator.retrieve(obs, scene.task, part, goal=cents[-1] + correction)
+    assert generator.last_info["demo"] == demo
+    np.testing.assert_allclose(generator.last_info["goal_correction"], correction, atol=0.004)
+    np.testing.assert_array_equal(bent.depth[0], obs.depth)
+    moved = [np.linalg.norm(_centroid(bent.depth[k], bent.masks[k], bent.intrinsics, bent.world_from_camera)
+                            - cents[k]) for k in range(bent.num_frames)]
+    assert abs(moved[-1] - np.linalg.norm(correction)) < 0.004
+    assert moved[1] < moved[-1] and all(b >= a - 0.003 for a, b in zip(moved[1:], moved[2:])), moved
+    with pytest.raises(InputError, match="finite world point"):
+        generator.retrieve(obs, scene.task, part, goal=np.array([np.nan, 0.0, 0.0]))
+    scene.close()

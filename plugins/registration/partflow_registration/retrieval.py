@@ -192,6 +192,24 @@ class RetrievalGenerator(VideoGenerator):
                                f"{self._describe(entries)}")
         return found
 
+    @staticmethod
+    def _goal_correction(clip: Any, picks: list[int], offset: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """(n + 1, 3) extra shift per output frame that takes the shifted demo's last centroid onto ``goal``."""
+        if goal.shape != (3,) or not np.all(np.isfinite(goal)):
+            raise InputError(f"retrieval: the goal must be a finite world point (3,), got {goal!r}")
+        cents = np.stack([part_centroid(clip.depth[j], clip.masks[j] & (clip.depth[j] > 0), clip.intrinsics,
+                                        clip.world_from_camera) for j in picks])
+        good = np.all(np.isfinite(cents), axis=1)
+        if not good[0] or not good[-1]:
+            raise DatasetError(f"retrieval: the demo {clip.path} shows its part without valid depth in its first or "
+                               "last frame, so its motion cannot be bent onto a goal")
+        cents = cents[good]
+        path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(cents, axis=0), axis=1))])
+        travelled = np.interp(np.arange(len(picks)), np.flatnonzero(good), path)
+        fraction = travelled / travelled[-1] if travelled[-1] > 1e-6 else np.linspace(0.0, 1.0, len(picks))
+        remaining = goal - (cents[-1] + offset)
+        return fraction[:, None] * remaining[None]
+
     # ------------------------------------------------------------------------------------------------------------------
     # the role
 
@@ -199,9 +217,15 @@ class RetrievalGenerator(VideoGenerator):
         return self.retrieve(observation, task, mask)
 
     def retrieve(self, observation: Observation, task: str, mask: PartMask,
-                 exclude: Collection[str | Path] = ()) -> RGBDVideo:
+                 exclude: Collection[str | Path] = (), goal: np.ndarray | None = None) -> RGBDVideo:
         """:meth:`generate`, with the clip files in ``exclude`` left out of the candidates (a training clip's own
-        file, when a model learns to refine the retrieved demonstration of the other clips)."""
+        file, when a model learns to refine the retrieved demonstration of the other clips).
+
+        ``goal`` (a world point) bends the demo's motion to end there: the part's last centroid is moved onto
+        ``goal``, and each frame k is moved by the offset plus the fraction of the demo's centroid path travelled by
+        frame k times the remaining correction (``goal`` minus the shifted demo's last centroid), so the part leaves
+        as the demo did and the correction grows as it moves (a demo whose part does not move spreads it evenly over
+        the frames)."""
         p: RetrievalParams = self.params
         if mask.mask.shape != observation.shape:
             raise InputError(f"part mask is {mask.mask.shape[1]}x{mask.mask.shape[0]} but the observation is "
@@ -230,6 +254,9 @@ class RetrievalGenerator(VideoGenerator):
         demo_n = clip.num_frames - 1
         n = demo_n if p.num_frames is None else p.num_frames
         picks = [int(round(i * demo_n / n)) for i in range(n + 1)]
+        shifts = np.repeat(offset[None], n + 1, axis=0)
+        if goal is not None:
+            shifts += self._goal_correction(clip, picks, offset, np.asarray(goal, dtype=np.float64))
         h, w = observation.shape
         rgb = np.empty((n + 1, h, w, 3), dtype=np.uint8)
         depth = np.empty((n + 1, h, w), dtype=np.float32)
@@ -239,7 +266,7 @@ class RetrievalGenerator(VideoGenerator):
         for i, j in enumerate(picks[1:], start=1):
             rgb[i], depth[i] = observation.rgb, observation.depth
             keep = clip.masks[j] & np.isfinite(clip.depth[j]) & (clip.depth[j] > 0)
-            points = depth_to_points(clip.depth[j], k_demo, clip.world_from_camera, mask=keep) + offset
+            points = depth_to_points(clip.depth[j], k_demo, clip.world_from_camera, mask=keep) + shifts[i]
             colours = clip.rgb[j][keep]  # depth_to_points keeps the same pixels in the same (row-major) order
             masks[i] = splat(points, colours, rgb[i], depth[i], observation.intrinsics, observation.world_from_camera,
                              p.composite, p.fill_holes)
@@ -249,6 +276,8 @@ class RetrievalGenerator(VideoGenerator):
             rel = str(best.path)
         self.last_info = {"demo": str(best.path), "distance_m": float(min(dists)), "offset": offset.tolist(),
                           "frames": picks, "candidates": len(candidates)}
+        if goal is not None:
+            self.last_info["goal_correction"] = (shifts[-1] - offset).tolist()
         return RGBDVideo(rgb=rgb, depth=depth, intrinsics=observation.intrinsics,
                          world_from_camera=observation.world_from_camera, masks=masks, source=f"retrieval (demo {rel})",
                          oracle=False)
