@@ -147,6 +147,31 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train_goal(args: argparse.Namespace) -> int:
+    from partflow.errors import ConfigError
+    from partflow.evaluation import parse_seeds
+
+    try:
+        from partflow_videomodel.goal_train import train_goal
+    except ImportError as exc:
+        raise ConfigError(f"partflow train-goal needs the partflow-videomodel plugin ({exc}); install it with "
+                          f"pip install -e plugins/videomodel") from exc
+    if args.steps < 1 or args.batch_size < 1:
+        raise ConfigError(f"--steps and --batch-size must be positive, got {args.steps} and {args.batch_size}")
+    held = parse_seeds(args.holdout_seeds) if args.holdout_seeds else []
+    if args.max_shift < 0:
+        raise ConfigError(f"--max-shift must be 0 or more input pixels, got {args.max_shift}")
+    log = train_goal(Path(args.data), Path(args.out), steps=args.steps, batch_size=args.batch_size,
+                     max_shift=args.max_shift, holdout_seeds=held,
+                     progress=not args.no_progress)
+    out = Path(args.out)
+    held_text = f"; held-out median final-position error (cm): {log['holdout']}" if "holdout" in log else ""
+    print(f"trained the goal model for {log['steps']} steps on {log['clips']} clips ({log['wall_time_s']:.1f} s)"
+          f"{held_text}. Outputs: {out}/model.safetensors, config.json, loss.png, train_log.json, checkpoint.pt"
+          + (", holdout.json" if held else ""))
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from partflow.errors import ConfigError
 
@@ -298,6 +323,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config value (repeatable): model.size=32, train.lr=1e-3, or a bare key, size=32")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("train-goal", help="train the goal model of the goal-retrieval generator (resumable)",
+                       description="Train the goal network (plugins/videomodel/partflow_videomodel/goal.py): from any "
+                                   "frame of a recorded clip, where the part ends up (its last centroid's pixel and "
+                                   "height). Writes DIR/model.safetensors (EMA weights), DIR/config.json, DIR/loss.png, "
+                                   "DIR/train_log.json and DIR/checkpoint.pt (running it again resumes); with "
+                                   "--holdout-seeds, DIR/holdout.json compares its error on those clips with "
+                                   "retrieval's.")
+    p.add_argument("--data", required=True, help="dataset folder written by partflow record")
+    p.add_argument("--out", required=True, help="output directory (the trained goal model)")
+    p.add_argument("--steps", type=int, default=2000, help="training steps (default 2000)")
+    p.add_argument("--batch-size", type=int, default=16, help="frames per step (default 16)")
+    p.add_argument("--holdout-seeds", default="", help="seeds left out of training and measured, e.g. 115-119")
+    p.add_argument("--max-shift", type=int, default=24, help="largest random shift of a frame, input pixels (24)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train_goal)
 
     p = sub.add_parser("video-report", help="generated futures against the oracle future: pose and depth errors, "
                                             "picture grids",

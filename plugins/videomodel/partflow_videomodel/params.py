@@ -64,3 +64,27 @@ class DiffusionGeneratorParams:
             raise ValueError(f"ddim_steps must be a positive integer, got {self.ddim_steps!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+
+@dataclass
+class GoalRetrievalGeneratorParams:
+    """``goal-retrieval``: the retrieval baseline's demo, its motion bent to end where a learned goal model
+    (``partflow train-goal``) predicts the part's final position."""
+
+    checkpoint: str = ""
+    """Folder of the trained goal model: ``config.json`` + ``model.safetensors``."""
+    data: str = ""
+    """Folder of recorded demonstrations (``partflow record``) the demo is retrieved from."""
+    num_frames: int = 0
+    """Future frames; 0 takes the demo's own."""
+    device: str = "auto"
+    """auto (CUDA when available, else CPU), cpu, cuda or cuda:N."""
+
+    def __post_init__(self) -> None:
+        _check_common(self.checkpoint or "-", self.num_frames, self.device)
+        if not isinstance(self.checkpoint, str) or not self.checkpoint:
+            raise ValueError("checkpoint must name a trained goal-model folder (`partflow train-goal --out DIR`), "
+                             "e.g. checkpoint = \"checkpoints/metaworld-goal\"")
+        if not isinstance(self.data, str) or not self.data:
+            raise ValueError("data must name the folder of recorded demonstrations (`partflow record --out DIR`), "
+                             "e.g. data = \"data/metaworld-demos-20\"")

@@ -1,0 +1,75 @@
+"""The ``goal-retrieval`` video generator: retrieval with a learned goal.
+
+``generate(observation, task, mask)`` asks the goal model (:mod:`partflow_videomodel.goal`) where the part will end
+up, from the observation, its part mask and the task; then the retrieval generator
+(:class:`partflow_registration.retrieval.RetrievalGenerator`) takes the nearest recorded demo of the task and camera,
+moves it onto the part and bends its motion to end at the predicted goal (``retrieve(..., goal=...)``). The frames
+are the demo's part splatted into the observation, as retrieval renders them; ``last_info`` holds the retrieval's
+report and the goal prediction (pixel, height, 3D point, heatmap spread). Nothing here comes from the simulator.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Any
+
+from partflow.errors import ConfigError, InputError
+from partflow.interfaces import VideoGenerator
+from partflow.types import Observation, PartMask, RGBDVideo
+from partflow_videomodel.goal import GoalModel, load_goal_model
+from partflow_videomodel.params import GoalRetrievalGeneratorParams
+
+_MODELS: dict[tuple[str, str], GoalModel] = {}
+_LOCK = threading.Lock()
+
+
+def _shared_model(folder: str, device: str) -> GoalModel:
+    """One loaded goal model per folder and device (the evaluation builds a generator per episode)."""
+    from partflow_videomodel.train import resolve_device
+
+    dev = resolve_device(None if device in ("", "auto") else device)
+    key = (str(Path(folder).resolve()), str(dev))
+    with _LOCK:
+        if key not in _MODELS:
+            _MODELS[key] = load_goal_model(folder, dev)
+        return _MODELS[key]
+
+
+class GoalRetrievalVideoGenerator(VideoGenerator):
+    """The retrieved demo, bent to end at the learned goal (see the module docstring)."""
+
+    def __init__(self, params: GoalRetrievalGeneratorParams | None = None) -> None:
+        if params is None:
+            raise ConfigError("the goal-retrieval video generator needs `checkpoint` (a goal model) and `data` "
+                              "(recorded demonstrations)")
+        super().__init__(params)
+        try:
+            from partflow_registration.params import RetrievalParams
+            from partflow_registration.retrieval import RetrievalGenerator
+        except ImportError as exc:
+            raise ConfigError("goal-retrieval needs the partflow-registration plugin (pip install -e "
+                              f"plugins/registration): {exc}") from exc
+        self.model = _shared_model(params.checkpoint, params.device)
+        self.retriever = RetrievalGenerator(RetrievalParams(data=params.data,
+                                                            num_frames=params.num_frames or None))
+        self.last_info: dict[str, Any] = {}
+
+    def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
+        if mask.mask.shape != observation.shape:
+            raise InputError(f"part mask is {mask.mask.shape[1]}x{mask.mask.shape[0]} but the observation is "
+                             f"{observation.shape[1]}x{observation.shape[0]}")
+        if not mask.mask.any():
+            raise InputError("goal-retrieval: the part mask is empty, so there is no part to move")
+        self.model.task_index(task)  # an unknown task is a ConfigError of its own, not a geometry problem
+        try:
+            goal = self.model.predict(observation.rgb, observation.depth, mask.mask, task, observation.intrinsics,
+                                      observation.world_from_camera)
+        except ValueError as exc:
+            raise InputError(f"goal-retrieval: the goal model's prediction cannot be placed in 3D: {exc}") from exc
+        video = self.retriever.retrieve(observation, task, mask, goal=goal.point)
+        self.last_info = {**self.retriever.last_info, "goal_pixel": goal.pixel.tolist(), "goal_height_m": goal.height,
+                          "goal_point": goal.point.tolist(), "goal_spread_px": goal.spread_px}
+        return RGBDVideo(rgb=video.rgb, depth=video.depth, intrinsics=video.intrinsics,
+                         world_from_camera=video.world_from_camera, masks=video.masks,
+                         source=f"goal-retrieval ({video.source})", oracle=False)

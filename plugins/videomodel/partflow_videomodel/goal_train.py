@@ -1,0 +1,266 @@
+"""Training the goal model (:mod:`partflow_videomodel.goal`) on recorded clips: ``partflow train-goal``.
+
+Every frame t before a clip's last is one example: the input is frame t, the target the last frame's part centroid
+(its projection into the image and its world height). Batches are shifted by a random whole number of pixels (the
+target moves with them) so that the detector learns goals at positions the few recordings never showed. Training
+keeps EMA weights, writes an atomic training checkpoint every ``checkpoint_every`` steps and resumes from it; the
+outputs are ``model.safetensors`` + ``config.json`` (EMA weights), ``loss.png``, ``train_log.json`` and, with held-out
+seeds, ``holdout.json``: the median error of the predicted final position per task against the retrieval baseline's
+(the nearest training demo of the task and camera, moved onto the part by one translation).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from collections.abc import Collection
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from partflow.dataset import list_clips, read_clip
+from partflow.errors import DatasetError
+from partflow.geometry.camera import depth_to_points, project
+from partflow_videomodel.goal import (
+    GoalConfig,
+    GoalModel,
+    GoalNet,
+    cell_to_pixel,
+    encode_goal_input,
+    goal_loss,
+    pixel_to_cell,
+    ray_plane_point,
+    save_goal_model,
+    soft_readout,
+)
+from partflow_videomodel.train import _atomic_torch_save, _atomic_write_text, _plot_loss, ema_decay, resolve_device
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class GoalClip:
+    """One recorded clip reduced to what the goal model needs."""
+
+    path: str
+    task: str
+    sentence: str
+    camera: str
+    seed: int
+    inputs: np.ndarray
+    """(T, 5, h, w) float16: frames 0 .. T-1 encoded."""
+    centroids: np.ndarray
+    """(T + 1, 3) world part centroids of every frame (NaN where the mask holds no depth)."""
+    target_px: np.ndarray
+    """(2,) the last centroid's projection, in heatmap cells."""
+    clip: Any = None
+
+
+def _centroid(depth: np.ndarray, mask: np.ndarray, clip: Any) -> np.ndarray:
+    pts = depth_to_points(depth, clip.intrinsics, clip.world_from_camera, mask=mask & (depth > 0))
+    return pts.mean(axis=0) if len(pts) else np.full(3, np.nan)
+
+
+def load_goal_clips(data_dir: str | Path, config: GoalConfig, tasks: Collection[str] = (),
+                    progress: bool = True) -> list[GoalClip]:
+    """The clips under ``data_dir`` (of ``tasks``, all when empty) encoded for the goal model."""
+    paths = list_clips(Path(data_dir))
+    if not paths:
+        raise DatasetError(f"{data_dir} holds no recorded clip (<task>/<camera>/seed_*.h5); record some with "
+                           f"`partflow record --suite SUITE --out {data_dir}`")
+    out = []
+    bar = paths
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(paths, desc="read clips", unit="clip", dynamic_ncols=True)
+    for path in bar:
+        clip = read_clip(path)
+        if tasks and clip.task not in tasks:
+            continue
+        cents = np.stack([_centroid(clip.depth[t], clip.masks[t], clip) for t in range(clip.num_frames)])
+        if not np.all(np.isfinite(cents[-1])):
+            raise DatasetError(f"{path}: the part shows no valid depth in the last frame, so its goal is unknown")
+        px, _ = project(cents[-1:], clip.intrinsics, clip.world_from_camera)
+        target = pixel_to_cell(px[0], config)
+        inputs = np.stack([encode_goal_input(clip.rgb[t], clip.depth[t], clip.masks[t], config)
+                           for t in range(clip.num_frames - 1)]).astype(np.float16)
+        out.append(GoalClip(str(path), clip.task, clip.sentence, clip.camera, int(clip.seed), inputs, cents, target,
+                            clip=_CameraOnly(clip.intrinsics, clip.world_from_camera)))
+    if not out:
+        raise DatasetError(f"{data_dir} holds no clip of the tasks {', '.join(sorted(tasks))}")
+    return out
+
+
+@dataclass
+class _CameraOnly:
+    intrinsics: Any
+    world_from_camera: np.ndarray
+
+
+def _shift(x: torch.Tensor, target: torch.Tensor, max_shift: int, rng: np.random.Generator,
+           cell: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each example moved by a random whole-pixel shift (edges replicated), its target (in cells of ``cell`` input
+    pixels) with it."""
+    b, _, h, w = x.shape
+    if max_shift <= 0:
+        return x, target
+    padded = F.pad(x, (max_shift,) * 4, mode="replicate")
+    shifts = rng.integers(-max_shift, max_shift + 1, size=(b, 2))
+    out = torch.stack([padded[i, :, max_shift - dy: max_shift - dy + h, max_shift - dx: max_shift - dx + w]
+                       for i, (dx, dy) in enumerate(shifts)])
+    return out, target + torch.from_numpy(shifts).to(target) / cell
+
+
+def _fingerprint(clips: list[GoalClip]) -> list[str]:
+    return [c.path for c in clips]
+
+
+def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, batch_size: int = 16, lr: float = 1e-3,
+               ema: float = 0.995, checkpoint_every: int = 100, max_shift: int = 24,
+               holdout_seeds: Collection[int] = (), config: GoalConfig | None = None,
+               device: str | None = None, progress: bool = True) -> dict[str, Any]:
+    """Train the goal model on the clips under ``data_dir`` (minus ``holdout_seeds``) into ``out_dir``; resumes from
+    ``out_dir/checkpoint.pt`` when it holds a run of the same data and arguments. Returns the training log."""
+    config = config or GoalConfig()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+    t_data = time.perf_counter()
+    every = load_goal_clips(data_dir, config, progress=progress)
+    held = set(int(s) for s in holdout_seeds)
+    clips = [c for c in every if c.seed not in held]
+    test = [c for c in every if c.seed in held]
+    if not clips:
+        raise DatasetError(f"no training clip is left in {data_dir} once the seeds {sorted(held)} are held out")
+    data_time = time.perf_counter() - t_data
+    config.task_names = sorted({c.task for c in clips})
+    config.sentences = {c.task: c.sentence for c in clips}
+    dev = resolve_device(device)
+
+    x_all = torch.from_numpy(np.concatenate([c.inputs for c in clips]))
+    t_all = torch.tensor(np.concatenate([[config.task_names.index(c.task)] * len(c.inputs) for c in clips]))
+    px_all = torch.tensor(np.concatenate([np.repeat(c.target_px[None], len(c.inputs), 0) for c in clips]),
+                          dtype=torch.float32)
+    h_all = torch.tensor(np.concatenate([[c.centroids[-1, 2]] * len(c.inputs) for c in clips]), dtype=torch.float32)
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        net = GoalNet(config)
+    net.to(dev).train()
+    ema_net = copy.deepcopy(net).eval()
+    for p in ema_net.parameters():
+        p.requires_grad_(False)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    rng = np.random.default_rng(config.seed)
+    args = {"batch_size": batch_size, "lr": lr, "ema": ema, "max_shift": max_shift, "holdout_seeds": sorted(held),
+            "config": config.to_dict()}
+    ckpt = out_dir / CHECKPOINT
+    start, history, elapsed_before = 0, [], 0.0
+    if ckpt.exists():
+        try:
+            state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        except Exception as exc:  # noqa: BLE001 - any unpickling failure means the file is damaged
+            raise DatasetError(f"{ckpt}: cannot read the training checkpoint, it is truncated or corrupt ({exc}); "
+                               "delete it to start over") from exc
+        if state.get("args") != args or state.get("data") != _fingerprint(clips):
+            raise DatasetError(f"{ckpt} belongs to another run (other data or arguments); use another --out or "
+                               "delete it to start over")
+        net.load_state_dict(state["net"])
+        ema_net.load_state_dict(state["ema"])
+        opt.load_state_dict(state["opt"])
+        rng.bit_generator.state = json.loads(state["rng"])
+        start, history, elapsed_before = int(state["step"]), list(state["history"]), float(state["elapsed_s"])
+
+    def save(step: int, elapsed: float) -> None:
+        _atomic_torch_save({"step": step, "args": args, "data": _fingerprint(clips), "net": net.state_dict(),
+                            "ema": ema_net.state_dict(), "opt": opt.state_dict(),
+                            "rng": json.dumps(rng.bit_generator.state), "history": history, "elapsed_s": elapsed},
+                           ckpt)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, initial=min(start, steps), desc="train goal", unit="step", dynamic_ncols=True)
+    t0 = time.perf_counter()
+    step = start
+    try:
+        while step < steps:
+            idx = torch.from_numpy(rng.integers(0, len(x_all), size=batch_size))
+            x, target = _shift(x_all[idx].float(), px_all[idx], max_shift, rng, config.stem_stride)
+            loss = goal_loss(net(x.to(dev), t_all[idx].to(dev)), target.to(dev), h_all[idx].to(dev), config)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"the goal-model loss became {loss.item()} at step {step + 1}; lower lr")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            with torch.no_grad():
+                decay = ema_decay(ema, step)
+                for e, p in zip(ema_net.parameters(), net.parameters()):
+                    e.lerp_(p.detach(), 1.0 - decay)
+            step += 1
+            history.append(float(loss.detach()))
+            if step % checkpoint_every == 0 or step == steps:
+                save(step, elapsed_before + time.perf_counter() - t0)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{history[-1]:.3f}", refresh=False)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = elapsed_before + time.perf_counter() - t0
+    log: dict[str, Any] = {"data_dir": str(data_dir), "clips": len(clips), "examples": int(len(x_all)),
+                           "tasks": config.task_names, "steps": step, **{k: v for k, v in args.items() if k != "config"},
+                           "device": str(dev), "weights": "EMA", "wall_time_s": round(wall, 1),
+                           "data_time_s": round(data_time, 1),
+                           "parameters": sum(p.numel() for p in net.parameters()),
+                           "final_loss_mean50": float(np.mean(history[-50:])) if history else None}
+    save_goal_model(out_dir, ema_net.cpu(), config,
+                    {"training": log, "data": {"data_dir": str(data_dir), "clips": len(clips),
+                                               "seeds": sorted({c.seed for c in clips})}})
+    _plot_loss(history, out_dir / "loss.png", f"goal model: {len(clips)} clips, {step} steps, batch {batch_size}")
+    if test:
+        report = evaluate_goal(GoalModel(ema_net.cpu(), config), test, clips)
+        _atomic_write_text(out_dir / "holdout.json", json.dumps(report, indent=1) + "\n")
+        log["holdout"] = report["all"]
+    _atomic_write_text(out_dir / "train_log.json", json.dumps({**log, "loss": history}, indent=1) + "\n")
+    return log
+
+
+def evaluate_goal(model: GoalModel, test: list[GoalClip], reference: list[GoalClip],
+                  frames: Collection[int] = (0, 4, 8, 12)) -> dict[str, Any]:
+    """Median 3D error (cm) of the final part position predicted from frames ``frames`` of the ``test`` clips: the
+    goal model's, and retrieval's (the ``reference`` clip of the task and camera whose frame-0 centroid is nearest,
+    its final centroid moved by the offset between the two)."""
+    rows: dict[str, dict[str, list[float]]] = {}
+    for c in test:
+        demos = [r for r in reference if r.task == c.task and r.camera == c.camera]
+        for t in frames:
+            if t >= len(c.inputs) or not np.all(np.isfinite(c.centroids[t])):
+                continue
+            truth = c.centroids[-1]
+            x = torch.from_numpy(c.inputs[t].astype(np.float32))[None]
+            maps = model.net(x, torch.tensor([model.task_index(c.task)]))
+
+            px, height, _ = soft_readout(maps.detach())
+            pixel = cell_to_pixel(px[0].numpy(), model.config)
+            pred = ray_plane_point(pixel, float(height[0]), c.clip.intrinsics, c.clip.world_from_camera)
+            row = rows.setdefault(c.task, {"goal": [], "retrieval": []})
+            row["goal"].append(float(np.linalg.norm(pred - truth)) * 100)
+            if demos:
+                dist = [np.linalg.norm(r.centroids[0] - c.centroids[t]) for r in demos]
+                r = demos[int(np.nanargmin(dist))]
+                row["retrieval"].append(float(np.linalg.norm(r.centroids[-1] + c.centroids[t] - r.centroids[0] - truth))
+                                        * 100)
+    report: dict[str, Any] = {"frames": list(frames), "clips": len(test), "unit": "cm", "tasks": {}}
+    for task, row in sorted(rows.items()):
+        report["tasks"][task] = {k: round(float(np.median(v)), 2) if v else None for k, v in row.items()}
+    every = {k: [v for row in rows.values() for v in row[k]] for k in ("goal", "retrieval")}
+    report["all"] = {k: round(float(np.median(v)), 2) if v else None for k, v in every.items()}
+    return report
