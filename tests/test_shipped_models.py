@@ -61,3 +61,62 @@ def test_the_shipped_retrieval_conditioned_models_refine_a_recorded_demo(registr
         # the door handle moves away from where it started (the demo's motion, as the network passes it on)
         start = np.argwhere(mask.mask).mean(axis=0)
         assert np.linalg.norm(np.argwhere(video.masks[-1]).mean(axis=0) - start) > 5.0, resolution
+
+
+def test_the_shipped_goal_model_finds_the_peg_and_goal_retrieval_ends_the_nut_there(registry, one_torch_thread,
+                                                                                     tmp_path):
+    """checkpoints/metaworld-goal on assembly, seed 30 (outside the evaluation's 0-24 and the recorded 100-119):
+    its goal lies near where the scripted expert's robot-less future leaves the nut, far closer than the nut starts,
+    and goal-retrieval's last frame puts the nut's centroid on that goal."""
+    from partflow.dataset import record
+    from partflow.geometry.camera import depth_to_points
+
+    folder = CHECKPOINTS / "metaworld-goal"
+    assert (folder / "model.safetensors").stat().st_size < 20 * 2**20
+    suite = registry.get("suite", "metaworld").build()
+    demos = tmp_path / "demos"
+    record(suite, demos, tasks=["assembly"], cameras=["corner"], seeds=[100, 101], num_frames=8, progress=False)
+    generator = registry.get("video_generator", "goal-retrieval").build({"checkpoint": str(folder),
+                                                                         "data": str(demos)})
+    oracle = registry.get("video_generator", "oracle-rollout").build()
+    segmenter = registry.get("segmenter", "sim-mask").build()
+    scene = suite.make_scene("assembly")
+    try:
+        scene.reset(30)
+        segmenter.bind_scene(scene)
+        oracle.bind_scene(scene)
+        observation = scene.observe("corner")
+        mask = segmenter.segment(observation, scene.task)
+        video = generator.generate(observation, scene.task, mask)
+        truth = oracle.generate(observation, scene.task, mask)
+    finally:
+        scene.close()
+
+    def centroid(depth, part):
+        return depth_to_points(depth, observation.intrinsics, observation.world_from_camera, mask=part).mean(axis=0)
+
+    goal = np.array(generator.last_info["goal_point"])
+    end, start = centroid(truth.depth[-1], truth.masks[-1]), centroid(observation.depth, mask.mask)
+    assert np.linalg.norm(goal - end) < 0.03 and np.linalg.norm(goal - end) < 0.2 * np.linalg.norm(start - end)
+    assert not video.oracle and video.source.startswith("goal-retrieval")
+    assert np.linalg.norm(centroid(video.depth[-1], video.masks[-1]) - goal) < 0.01
+
+
+def test_a_retrieval_conditioned_model_refines_a_goal_bent_reference(registry, one_torch_thread, tmp_path):
+    """``reference_goal``: the retrieval-conditioned model's reference is bent to the goal model's prediction first
+    (only a retrieval-conditioned model takes one)."""
+    from partflow.dataset import record
+    from partflow.errors import PluginError
+
+    suite = registry.get("suite", "metaworld").build()
+    demos = tmp_path / "demos"
+    record(suite, demos, tasks=["door-open"], cameras=["corner"], seeds=[100, 101], num_frames=8, progress=False)
+    generator = registry.get("video_generator", "regression").build(
+        {"checkpoint": str(CHECKPOINTS / "metaworld-regression-retrieval-20demos"), "reference_data": str(demos),
+         "residual_resolution": "full", "reference_goal": str(CHECKPOINTS / "metaworld-goal")})
+    observation, mask, video = door_open_future(registry, suite, generator)
+    assert "goal_correction" in generator.last_info["reference"] and not video.oracle
+    assert video.num_frames == 9 and video.masks is not None and video.masks[-1].any()
+    with pytest.raises(PluginError, match="ConfigError: reference_goal bends .* not retrieval-conditioned"):
+        registry.get("video_generator", "regression").build(
+            {"checkpoint": str(CHECKPOINTS / "metaworld-regression"), "reference_goal": str(CHECKPOINTS / "metaworld-goal")})

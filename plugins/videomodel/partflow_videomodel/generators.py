@@ -37,7 +37,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from partflow.errors import ConfigError, InputError
+from partflow.errors import ConfigError, InputError, PartflowError
 from partflow.interfaces import VideoGenerator
 from partflow.types import Observation, PartMask, RGBDVideo
 from partflow_videomodel.checkpoint import CONFIG_FILE, WEIGHTS_FILE, CheckpointError, load_trained
@@ -188,6 +188,14 @@ class LearnedVideoGenerator(VideoGenerator):
                                   f"(`partflow record --suite metaworld --seeds 100-104 --out {folder or 'DIR'}`) or set "
                                   "video_generator.reference_data")
             self._retriever = make_retriever(folder, config.frames * self._time_factor)
+        self._goal_model = None
+        if getattr(params, "reference_goal", ""):
+            if config.reference != "retrieval":
+                raise ConfigError(f"reference_goal bends a retrieved reference, but the video model {self.trained.path} "
+                                  "is not retrieval-conditioned (its config has reference = 'none')")
+            from partflow_videomodel.goal_generator import _shared_model
+
+            self._goal_model = _shared_model(params.reference_goal, params.device)
 
     @property
     def num_frames(self) -> int:
@@ -221,8 +229,17 @@ class LearnedVideoGenerator(VideoGenerator):
         if self._retriever is not None:
             from partflow_videomodel.reference import encode_reference, retrieve_reference
 
+            goal = None
+            if self._goal_model is not None:
+                try:
+                    goal = self._goal_model.predict(observation.rgb, depth0, mask.mask, name, observation.intrinsics,
+                                                    observation.world_from_camera).point
+                except ValueError as exc:
+                    if isinstance(exc, PartflowError):
+                        raise
+                    raise InputError(f"the reference's goal cannot be placed in 3D: {exc}") from exc
             reference_video = retrieve_reference(self._retriever, observation, name, mask.mask, config,
-                                                 factor=self._time_factor)
+                                                 factor=self._time_factor, goal=goal)
             reference = encode_reference(reference_video, mask.mask, side, config,
                                          every=self._time_factor)[None].to(trained.device)
             self.last_info = {"reference": dict(self._retriever.last_info)}

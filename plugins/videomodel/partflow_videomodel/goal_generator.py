@@ -14,7 +14,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from partflow.errors import ConfigError, InputError
+from partflow.errors import ConfigError, InputError, PartflowError
 from partflow.interfaces import VideoGenerator
 from partflow.types import Observation, PartMask, RGBDVideo
 from partflow_videomodel.goal import GoalModel, load_goal_model
@@ -66,6 +66,8 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
             goal = self.model.predict(observation.rgb, observation.depth, mask.mask, task, observation.intrinsics,
                                       observation.world_from_camera)
         except ValueError as exc:
+            if isinstance(exc, PartflowError):
+                raise
             raise InputError(f"goal-retrieval: the goal model's prediction cannot be placed in 3D: {exc}") from exc
         video = self.retriever.retrieve(observation, task, mask, goal=goal.point)
         self.last_info = {**self.retriever.last_info, "goal_pixel": goal.pixel.tolist(), "goal_height_m": goal.height,

@@ -29,6 +29,10 @@ class RegressionGeneratorParams:
     """For a retrieval-conditioned model (``reference = "retrieval"`` in its config): the folder of recorded
     demonstrations its references are retrieved from; empty takes the folder it was trained on (``data.data_dir`` in
     its ``config.json``). Ignored by other models."""
+    reference_goal: str = ""
+    """For a retrieval-conditioned model: a goal-model folder (``partflow train-goal``); when set, the retrieved
+    reference is bent to end where that model puts the part (as ``goal-retrieval`` renders it) before the network
+    refines it. Empty: the plain retrieved demo."""
     residual_resolution: str = "crop"
     """For a residual retrieval-conditioned model (``reference_residual = true``): ``"crop"`` rebuilds the future from
     the 64-pixel crop like any other model and pastes it back; ``"full"`` adds the network's correction, upsampled, to
@@ -39,6 +43,8 @@ class RegressionGeneratorParams:
         _check_common(self.checkpoint, self.num_frames, self.device)
         if not isinstance(self.reference_data, str):
             raise ValueError(f"reference_data must be a folder path (a string), got {self.reference_data!r}")
+        if not isinstance(self.reference_goal, str):
+            raise ValueError(f"reference_goal must be a goal-model folder path (a string), got {self.reference_goal!r}")
         if self.residual_resolution not in ("full", "crop"):
             raise ValueError(f"residual_resolution must be 'full' or 'crop', got {self.residual_resolution!r}")
 

@@ -57,12 +57,14 @@ def make_retriever(data_dir: str | Path, frames: int) -> Any:
 
 
 def retrieve_reference(retriever: Any, observation: Observation, task: str, mask: np.ndarray, config: ModelConfig,
-                       exclude: Collection[str | Path] = (), factor: int = 1) -> RGBDVideo:
+                       exclude: Collection[str | Path] = (), factor: int = 1,
+                       goal: np.ndarray | None = None) -> RGBDVideo:
     """The full-resolution reference video (frame 0 + ``factor x config.frames`` future frames) for one observation and
-    part ``mask`` (H, W bool): the retriever's nearest demo moved onto the part. Its every ``factor``-th frame is the
-    ``config.frames``-frame reference (the retriever spreads frames evenly over the demo either way)."""
+    part ``mask`` (H, W bool): the retriever's nearest demo moved onto the part (and, with ``goal``, bent to end
+    there). Its every ``factor``-th frame is the ``config.frames``-frame reference (the retriever spreads frames evenly
+    over the demo either way)."""
     video = retriever.retrieve(observation, task, PartMask(mask=np.asarray(mask, dtype=bool), source="reference"),
-                               exclude=exclude)
+                               exclude=exclude, goal=goal)
     if video.num_frames != factor * config.frames + 1:
         raise ValueError(f"the reference has {video.num_frames - 1} future frames, the model {config.frames} "
                          f"(x {factor})")
