@@ -12,6 +12,7 @@ seeds, ``holdout.json``: the median error of the predicted final position per ta
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import time
 from collections.abc import Collection
@@ -58,7 +59,8 @@ class GoalClip:
     """(T + 1, 3) world part centroids of every frame (NaN where the mask holds no depth)."""
     target_px: np.ndarray
     """(2,) the last centroid's projection, in heatmap cells."""
-    clip: Any = None
+    intrinsics: Any = None
+    world_from_camera: np.ndarray | None = None
 
 
 def _centroid(depth: np.ndarray, mask: np.ndarray, clip: Any) -> np.ndarray:
@@ -91,16 +93,10 @@ def load_goal_clips(data_dir: str | Path, config: GoalConfig, tasks: Collection[
         inputs = np.stack([encode_goal_input(clip.rgb[t], clip.depth[t], clip.masks[t], config)
                            for t in range(clip.num_frames - 1)]).astype(np.float16)
         out.append(GoalClip(str(path), clip.task, clip.sentence, clip.camera, int(clip.seed), inputs, cents, target,
-                            clip=_CameraOnly(clip.intrinsics, clip.world_from_camera)))
+                            clip.intrinsics, np.asarray(clip.world_from_camera, dtype=np.float64)))
     if not out:
         raise DatasetError(f"{data_dir} holds no clip of the tasks {', '.join(sorted(tasks))}")
     return out
-
-
-@dataclass
-class _CameraOnly:
-    intrinsics: Any
-    world_from_camera: np.ndarray
 
 
 def _shift(x: torch.Tensor, target: torch.Tensor, max_shift: int, rng: np.random.Generator,
@@ -127,10 +123,9 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
                device: str | None = None, progress: bool = True) -> dict[str, Any]:
     """Train the goal model on the clips under ``data_dir`` (minus ``holdout_seeds``) into ``out_dir``; resumes from
     ``out_dir/checkpoint.pt`` when it holds a run of the same data and arguments. Returns the training log."""
-    config = config or GoalConfig()
+    config = dataclasses.replace(config) if config is not None else GoalConfig()  # the caller's stays as it was
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     t_data = time.perf_counter()
     every = load_goal_clips(data_dir, config, progress=progress)
     held = set(int(s) for s in holdout_seeds)
@@ -246,11 +241,10 @@ def evaluate_goal(model: GoalModel, test: list[GoalClip], reference: list[GoalCl
                 continue
             truth = c.centroids[-1]
             x = torch.from_numpy(c.inputs[t].astype(np.float32))[None]
-            maps = model.net(x, torch.tensor([model.task_index(c.task)]))
-
-            px, height, _ = soft_readout(maps.detach())
+            with torch.inference_mode():
+                px, height, _ = soft_readout(model.net(x, torch.tensor([model.task_index(c.task)])))
             pixel = cell_to_pixel(px[0].numpy(), model.config)
-            pred = ray_plane_point(pixel, float(height[0]), c.clip.intrinsics, c.clip.world_from_camera)
+            pred = ray_plane_point(pixel, float(height[0]), c.intrinsics, c.world_from_camera)
             row = rows.setdefault(c.task, {"goal": [], "retrieval": []})
             row["goal"].append(float(np.linalg.norm(pred - truth)) * 100)
             if demos:

@@ -87,10 +87,10 @@ class GoalRetrievalGeneratorParams:
     """auto (CUDA when available, else CPU), cpu, cuda or cuda:N."""
 
     def __post_init__(self) -> None:
-        _check_common(self.checkpoint or "-", self.num_frames, self.device)
         if not isinstance(self.checkpoint, str) or not self.checkpoint:
             raise ValueError("checkpoint must name a trained goal-model folder (`partflow train-goal --out DIR`), "
                              "e.g. checkpoint = \"checkpoints/metaworld-goal\"")
+        _check_common(self.checkpoint, self.num_frames, self.device)
         if not isinstance(self.data, str) or not self.data:
             raise ValueError("data must name the folder of recorded demonstrations (`partflow record --out DIR`), "
                              "e.g. data = \"data/metaworld-demos-20\"")
