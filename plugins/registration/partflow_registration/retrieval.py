@@ -197,8 +197,8 @@ class RetrievalGenerator(VideoGenerator):
         """(n + 1, 3) extra shift per output frame that takes the shifted demo's last centroid onto ``goal``."""
         if goal.shape != (3,) or not np.all(np.isfinite(goal)):
             raise InputError(f"retrieval: the goal must be a finite world point (3,), got {goal!r}")
-        cents = np.stack([part_centroid(clip.depth[j], clip.masks[j] & (clip.depth[j] > 0), clip.intrinsics,
-                                        clip.world_from_camera) for j in picks])
+        cents = np.stack([part_centroid(clip.depth[j], clip.masks[j], clip.intrinsics, clip.world_from_camera)
+                          for j in picks])
         good = np.all(np.isfinite(cents), axis=1)
         if not good[0] or not good[-1]:
             raise DatasetError(f"retrieval: the demo {clip.path} shows its part without valid depth in its first or "

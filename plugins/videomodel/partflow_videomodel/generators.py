@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import threading
 from abc import abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -93,7 +94,7 @@ class TrainedModel:
         return int(sides[camera])
 
 
-_CACHE: dict[tuple[Any, ...], TrainedModel] = {}
+_CACHE: dict[tuple[Any, ...], Any] = {}
 _CACHE_LOCK = threading.Lock()
 
 
@@ -106,8 +107,9 @@ def _device(name: str) -> torch.device:
     return dev
 
 
-def load_model(folder: str | Path, device: str = "auto") -> TrainedModel:
-    """The trained model in ``folder`` on ``device``, loaded once per folder, file version and device."""
+def cached_load(folder: str | Path, device: str, load: Callable[[Path, torch.device], Any]) -> Any:
+    """``load(folder, device)``, once per folder, device and version of its config and weights files (the evaluation
+    builds a generator per episode; a folder retrained since is loaded again)."""
     folder = Path(folder).expanduser().resolve()
     dev = _device(device)
     stamp = []
@@ -121,6 +123,20 @@ def load_model(folder: str | Path, device: str = "auto") -> TrainedModel:
     with _CACHE_LOCK:
         if key in _CACHE:
             return _CACHE[key]
+    loaded = load(folder, dev)
+    with _CACHE_LOCK:
+        for old in [k for k in _CACHE if k[:2] == key[:2]]:                 # a folder retrained since: drop the old one
+            del _CACHE[old]
+        _CACHE[key] = loaded
+    return loaded
+
+
+def load_model(folder: str | Path, device: str = "auto") -> TrainedModel:
+    """The trained model in ``folder`` on ``device``, loaded once per folder, file version and device."""
+    return cached_load(folder, device, _load_trained_model)
+
+
+def _load_trained_model(folder: Path, dev: torch.device) -> TrainedModel:
     model, config, extra = load_trained(folder, device=dev)
     config_path = folder / CONFIG_FILE
     sides = extra.get("crop_sides")
@@ -138,14 +154,9 @@ def load_model(folder: str | Path, device: str = "auto") -> TrainedModel:
     sentences = extra.get("tasks") or {}
     if not isinstance(sentences, dict):
         raise CheckpointError(f"{config_path}: tasks must map task name -> sentence")
-    loaded = TrainedModel(path=folder, model=model, config=config, device=dev,
-                          sentences={str(k): str(v) for k, v in sentences.items()}, crop_sides=sides,
-                          image_sizes=extra.get("image_sizes") or {}, extra=extra)
-    with _CACHE_LOCK:
-        for old in [k for k in _CACHE if k[:2] == key[:2]]:                 # a folder retrained since: drop the old one
-            del _CACHE[old]
-        _CACHE[key] = loaded
-    return loaded
+    return TrainedModel(path=folder, model=model, config=config, device=dev,
+                        sentences={str(k): str(v) for k, v in sentences.items()}, crop_sides=sides,
+                        image_sizes=extra.get("image_sizes") or {}, extra=extra)
 
 
 class LearnedVideoGenerator(VideoGenerator):
@@ -193,9 +204,9 @@ class LearnedVideoGenerator(VideoGenerator):
             if config.reference != "retrieval":
                 raise ConfigError(f"reference_goal bends a retrieved reference, but the video model {self.trained.path} "
                                   "is not retrieval-conditioned (its config has reference = 'none')")
-            from partflow_videomodel.goal_generator import _shared_model
+            from partflow_videomodel.goal import load_goal_model
 
-            self._goal_model = _shared_model(params.reference_goal, params.device)
+            self._goal_model = cached_load(params.reference_goal, params.device, load_goal_model)
 
     @property
     def num_frames(self) -> int:

@@ -138,15 +138,21 @@ def encode_goal_input(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, conf
     return out.astype(np.float32)
 
 
+def _cell_grid(h: int, w: int, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Cell coordinates x, y of an h x w map, flattened (h*w,), in ``like``'s dtype and device."""
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=like.dtype, device=like.device),
+                            torch.arange(w, dtype=like.dtype, device=like.device), indexing="ij")
+    return xs.reshape(-1), ys.reshape(-1)
+
+
 def soft_readout(maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Network output (B, 2, h, w) -> expected pixel (B, 2: x, y in map cells), expected height (B,), and the log
     softmax over cells (B, h*w)."""
     b, _, h, w = maps.shape
     logp = F.log_softmax(maps[:, 0].reshape(b, -1), dim=1)
     p = logp.exp()
-    ys, xs = torch.meshgrid(torch.arange(h, dtype=maps.dtype, device=maps.device),
-                            torch.arange(w, dtype=maps.dtype, device=maps.device), indexing="ij")
-    px = torch.stack([(p * xs.reshape(1, -1)).sum(1), (p * ys.reshape(1, -1)).sum(1)], dim=1)
+    xs, ys = _cell_grid(h, w, maps)
+    px = torch.stack([(p * xs).sum(1), (p * ys).sum(1)], dim=1)
     height = (p * maps[:, 1].reshape(b, -1)).sum(1)
     return px, height, logp
 
@@ -156,9 +162,8 @@ def goal_loss(maps: torch.Tensor, target_px: torch.Tensor, target_height: torch.
     """Cross-entropy against a Gaussian at the target pixel + L1 on the soft-argmax pixel + weighted L1 on height."""
     b, _, h, w = maps.shape
     px, height, logp = soft_readout(maps)
-    ys, xs = torch.meshgrid(torch.arange(h, dtype=maps.dtype, device=maps.device),
-                            torch.arange(w, dtype=maps.dtype, device=maps.device), indexing="ij")
-    d2 = (xs.reshape(1, -1) - target_px[:, :1]) ** 2 + (ys.reshape(1, -1) - target_px[:, 1:]) ** 2
+    xs, ys = _cell_grid(h, w, maps)
+    d2 = (xs - target_px[:, :1]) ** 2 + (ys - target_px[:, 1:]) ** 2
     q = torch.softmax(-d2 / (2 * config.heat_sigma ** 2), dim=1)
     ce = -(q * logp).sum(1).mean()
     l1 = (px - target_px).abs().sum(1).mean() / 10.0
@@ -234,11 +239,8 @@ class GoalModel:
         t = torch.tensor([self.task_index(task)], device=self.device)
         maps = self.net(x, t)
         px, height, logp = soft_readout(maps)
-        p = logp.exp().reshape(maps.shape[-2:])
-        h, w = p.shape
-        ys, xs = torch.meshgrid(torch.arange(h, dtype=p.dtype, device=p.device),
-                                torch.arange(w, dtype=p.dtype, device=p.device), indexing="ij")
-        var = (p * ((xs - px[0, 0]) ** 2 + (ys - px[0, 1]) ** 2)).sum()
+        xs, ys = _cell_grid(*maps.shape[-2:], maps)
+        var = (logp[0].exp() * ((xs - px[0, 0]) ** 2 + (ys - px[0, 1]) ** 2)).sum()
         pixel = cell_to_pixel(px[0].cpu().numpy().astype(np.float64), self.config)
         hgt = float(height[0])
         point = ray_plane_point(pixel, hgt, intrinsics, np.asarray(world_from_camera, dtype=np.float64))

@@ -10,30 +10,14 @@ report and the goal prediction (pixel, height, 3D point, heatmap spread). Nothin
 
 from __future__ import annotations
 
-import threading
-from pathlib import Path
 from typing import Any
 
 from partflow.errors import ConfigError, InputError, PartflowError
 from partflow.interfaces import VideoGenerator
 from partflow.types import Observation, PartMask, RGBDVideo
+from partflow_videomodel.generators import cached_load
 from partflow_videomodel.goal import GoalModel, load_goal_model
 from partflow_videomodel.params import GoalRetrievalGeneratorParams
-
-_MODELS: dict[tuple[str, str], GoalModel] = {}
-_LOCK = threading.Lock()
-
-
-def _shared_model(folder: str, device: str) -> GoalModel:
-    """One loaded goal model per folder and device (the evaluation builds a generator per episode)."""
-    from partflow_videomodel.train import resolve_device
-
-    dev = resolve_device(None if device in ("", "auto") else device)
-    key = (str(Path(folder).resolve()), str(dev))
-    with _LOCK:
-        if key not in _MODELS:
-            _MODELS[key] = load_goal_model(folder, dev)
-        return _MODELS[key]
 
 
 class GoalRetrievalVideoGenerator(VideoGenerator):
@@ -50,7 +34,7 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
         except ImportError as exc:
             raise ConfigError("goal-retrieval needs the partflow-registration plugin (pip install -e "
                               f"plugins/registration): {exc}") from exc
-        self.model = _shared_model(params.checkpoint, params.device)
+        self.model: GoalModel = cached_load(params.checkpoint, params.device, load_goal_model)
         self.retriever = RetrievalGenerator(RetrievalParams(data=params.data,
                                                             num_frames=params.num_frames or None))
         self.last_info: dict[str, Any] = {}

@@ -39,7 +39,14 @@ from partflow_videomodel.goal import (
     save_goal_model,
     soft_readout,
 )
-from partflow_videomodel.train import _atomic_torch_save, _atomic_write_text, _plot_loss, ema_decay, resolve_device
+from partflow_videomodel.train import (
+    _atomic_torch_save,
+    _atomic_write_text,
+    _ema_update,
+    _plot_loss,
+    ema_decay,
+    resolve_device,
+)
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -64,7 +71,7 @@ class GoalClip:
 
 
 def _centroid(depth: np.ndarray, mask: np.ndarray, clip: Any) -> np.ndarray:
-    pts = depth_to_points(depth, clip.intrinsics, clip.world_from_camera, mask=mask & (depth > 0))
+    pts = depth_to_points(depth, clip.intrinsics, clip.world_from_camera, mask=mask)  # valid depth only
     return pts.mean(axis=0) if len(pts) else np.full(3, np.nan)
 
 
@@ -195,10 +202,7 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            with torch.no_grad():
-                decay = ema_decay(ema, step)
-                for e, p in zip(ema_net.parameters(), net.parameters()):
-                    e.lerp_(p.detach(), 1.0 - decay)
+            _ema_update(ema_net, net, ema_decay(ema, step))
             step += 1
             history.append(float(loss.detach()))
             if step % checkpoint_every == 0 or step == steps:
