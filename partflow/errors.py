@@ -27,16 +27,56 @@ class PluginError(PartflowError, RuntimeError):
 
 
 class PlanningError(PartflowError, RuntimeError):
-    """The planner could not produce a plan (for example no point survived tracking and lifting)."""
+    """The planner could not produce a plan (for example no point survived tracking and lifting).
+
+    A planning error is an *outcome* the method can legitimately meet (a part that leaves the frame, too few tracks, no
+    grasp): the closed loop records it as an ordinary failure and may replan. Faults of data, config or code are any
+    other exception: see :func:`is_planning_outcome`.
+    """
 
 
 class PartLeftFrameError(PlanningError):
     """The tracked part left the image, so its motion cannot be followed."""
 
 
-class UnreachableError(PartflowError, RuntimeError):
-    """An embodiment cannot reach a requested pose (inverse kinematics failed)."""
+class UnreachableError(PlanningError):
+    """An embodiment cannot reach a requested pose (inverse kinematics failed): a planning outcome."""
 
 
 class DatasetError(PartflowError, ValueError):
     """A dataset or checkpoint file is missing, truncated, corrupt or does not match what reads it."""
+
+
+class BackendError(PartflowError, RuntimeError):
+    """A backend raised something other than a planning outcome while it ran: a fault of data, config or code.
+
+    The message is prefixed with the role, the backend and the distribution (with its version) that provided it; the
+    original exception is ``cause`` (and ``__cause__``).
+    """
+
+    def __init__(self, role: str, backend: str, distribution: str, cause: BaseException) -> None:
+        self.role = role
+        self.backend = backend
+        self.distribution = distribution
+        self.cause = cause
+        super().__init__(f"{backend_label(role, backend, distribution)}: {type(cause).__name__}: {cause}")
+
+
+class EpisodeError(PartflowError, RuntimeError):
+    """An evaluation stopped because an episode errored (a backend fault, not a robot failure)."""
+
+
+def backend_label(role: str, backend: str, distribution: str) -> str:
+    """``tracker 'lucas-kanade' (partflow-opencv 0.1.0)``: how errors and records name a backend."""
+    return f"{role} '{backend}'" + (f" ({distribution})" if distribution else "")
+
+
+def is_planning_outcome(exc: BaseException) -> bool:
+    """True for what the method can legitimately meet (a failure, the loop may replan); False for an error.
+
+    The split is by exception type only, never by message text: :class:`PlanningError` and its subclasses
+    (:class:`PartLeftFrameError`, :class:`UnreachableError`) are outcomes; a :class:`BackendError` wrapping one is one too.
+    """
+    if isinstance(exc, BackendError):
+        return is_planning_outcome(exc.cause)
+    return isinstance(exc, PlanningError)

@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from partflow.errors import PlanningError
+from partflow.errors import ConfigError, backend_label
 from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, Tracks
 
 ROLES: tuple[str, ...] = ("segmenter", "video_generator", "tracker", "grasp_detector", "embodiment", "suite")
@@ -26,9 +26,19 @@ class Backend(ABC):
     oracle: ClassVar[bool] = False
     """True for backends that read the simulator's ground truth; they are labelled as oracles in every output."""
 
+    backend_name: str = ""
+    """The name it was registered under (set by the registry when it builds the backend)."""
+    backend_distribution: str = ""
+    """``distribution version`` of the package that registered it (set by the registry), e.g. ``partflow-opencv 0.1.0``."""
+
     def __init__(self, params: Any = None) -> None:
         self.params = params
         self.scene: Scene | None = None
+
+    @property
+    def label(self) -> str:
+        """How errors and records name this backend: ``tracker 'lucas-kanade' (partflow-opencv 0.1.0)``."""
+        return backend_label(self.role, self.backend_name or type(self).__name__, self.backend_distribution)
 
     def bind_scene(self, scene: Scene | None) -> None:
         """Give the backend the simulator scene of the episode (oracles read ground truth from it)."""
@@ -36,7 +46,7 @@ class Backend(ABC):
 
     def require_scene(self) -> Scene:
         if self.scene is None:
-            raise PlanningError(
+            raise ConfigError(
                 f"{type(self).__name__} is an oracle backend and needs a simulator scene; it cannot run on a bare "
                 "observation. Use it inside `partflow eval`/`partflow plan` on a suite, or pick a non-oracle backend.")
         return self.scene
@@ -141,7 +151,7 @@ class Embodiment(Backend):
         """Approach, grasp (or touch) and follow ``plan.trajectory`` in ``scene``'s simulator, within ``max_steps``.
 
         Embodiments that drive a simulator override this; the default says that this one cannot drive ``scene``."""
-        raise PlanningError(f"embodiment {type(self).__name__} has no driver for {type(scene).__name__} scenes")
+        raise ConfigError(f"embodiment {type(self).__name__} has no driver for {type(scene).__name__} scenes")
 
 
 class Scene(ABC):
@@ -178,7 +188,7 @@ class Scene(ABC):
 
     def oracle_future(self, camera: str, num_frames: int, **options: Any) -> RGBDVideo:
         """Ground-truth robot-less future rendered by the simulator, with ``part_poses`` filled (oracle generators)."""
-        raise PlanningError(f"{type(self).__name__} cannot render an oracle future")
+        raise ConfigError(f"{type(self).__name__} cannot render an oracle future")
 
 
 class Suite(Backend):

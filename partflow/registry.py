@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import importlib.metadata
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,13 +56,30 @@ class BackendSpec:
             raise PluginError(f"{self.role} '{self.name}' (from {self.distribution or self.plugin}) raised while "
                               f"being built: {type(exc).__name__}: {exc}") from exc
         backend.backend_name = self.name
+        backend.backend_distribution = self.provenance
         return backend
+
+    @property
+    def version(self) -> str:
+        """The installed version of the providing distribution ('' for a backend registered without one)."""
+        if not self.distribution:
+            return ""
+        try:
+            return importlib.metadata.version(self.distribution)
+        except importlib.metadata.PackageNotFoundError:
+            return ""
+
+    @property
+    def provenance(self) -> str:
+        """``distribution version`` (or the plugin's name when no distribution provided it)."""
+        return " ".join(x for x in (self.distribution or self.plugin, self.version) if x)
 
     def describe(self) -> dict[str, Any]:
         return {
             "role": self.role,
             "name": self.name,
             "distribution": self.distribution,
+            "version": self.version,
             "plugin": self.plugin,
             "oracle": self.oracle,
             "description": self.description,
