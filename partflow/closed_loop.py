@@ -1,5 +1,10 @@
 """The closed loop: plan -> execute -> check success; replan from the current observation when a plan ends without
-success, up to ``max_replans`` times; every environment step of every plan counts toward the episode cap."""
+success, up to ``max_replans`` times; every environment step of every plan counts toward the episode cap.
+
+An episode ends in one of three statuses. ``success`` and ``failure`` are the robot's; ``error`` is a fault of data,
+config or code (a backend raised something that is not a planning outcome, see
+:func:`partflow.errors.is_planning_outcome`): the episode stops at once, names the backend, and counts as no success.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +12,11 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from partflow.config import ResolvedConfig
-from partflow.errors import ConfigError, PartflowError
+from partflow.errors import BackendError, ConfigError, is_planning_outcome
+from partflow.guard import running
 from partflow.interfaces import Scene
 from partflow.planner import PlannerOptions
 from partflow.session import Backends
@@ -34,11 +40,34 @@ class EpisodeResult:
     plan_timings: list[dict[str, float]] = field(default_factory=list)
     """Seconds per stage of each plan."""
     attempts: list[dict[str, Any]] = field(default_factory=list)
-    """Per plan: how execution ended, reliability and warnings, or the error that stopped planning."""
+    """Per plan: how execution ended, reliability and warnings, or the planning outcome that stopped it."""
     wall_s: float = 0.0
+    status: Literal["success", "failure", "error"] = "failure"
+    error: dict[str, str] | None = None
+    """For ``status == "error"``: the role, backend and distribution that raised, the exception type and message."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def errored(cls, task: str, camera: str, seed: int, exc: BaseException, *, steps: int = 0,
+                attempts: list[dict[str, Any]] | None = None, timings: dict[str, float] | None = None,
+                plan_timings: list[dict[str, float]] | None = None, wall_s: float = 0.0) -> EpisodeResult:
+        """The record of an episode that an error stopped (``attempts`` so far; the last is the one that erred)."""
+        attempts = attempts or []
+        return cls(task=task, camera=camera, seed=seed, success=False, replans=max(0, len(attempts) - 1), steps=steps,
+                   timings=timings or {}, plan_timings=plan_timings or [], attempts=attempts, wall_s=wall_s,
+                   status="error", error=describe_error(exc))
+
+
+def describe_error(exc: BaseException) -> dict[str, str]:
+    """What a results record keeps of an error: who raised it (when a backend did), its type, message and traceback."""
+    cause = exc.cause if isinstance(exc, BackendError) else exc
+    return {"role": exc.role if isinstance(exc, BackendError) else "",
+            "backend": exc.backend if isinstance(exc, BackendError) else "",
+            "distribution": exc.distribution if isinstance(exc, BackendError) else "",
+            "type": type(cause).__name__, "message": str(exc),
+            "traceback": "".join(traceback.format_exception(cause, limit=-6))}
 
 
 def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: str, camera: str, seed: int,
@@ -59,13 +88,17 @@ def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: 
     for attempt in range(max_replans + 1):
         # a fresh seed per attempt: a replan from the same state draws other query points and RANSAC samples
         failed_grasps = sum(a.get("outcome") in ("stalled", "unreachable") for a in attempts)
-        options = PlannerOptions(**{**asdict(config.planner), "seed": config.planner.seed + attempt,
-                                    "grasp_rank_offset": config.planner.grasp_rank_offset + failed_grasps})
-        planner = backends.planner(config, options)
         timings: dict[str, float] = {}
         record: dict[str, Any] = {"attempt": attempt}
+        attempts.append(record)
+        plan_timings.append(timings)
         try:
-            plan: Plan = planner.plan(scene.observe(camera), scene.task)
+            options = PlannerOptions(**{**asdict(config.planner), "seed": config.planner.seed + attempt,
+                                        "grasp_rank_offset": config.planner.grasp_rank_offset + failed_grasps})
+            planner = backends.planner(config, options)
+            with running(backends.suite):
+                observation = scene.observe(camera)
+            plan: Plan = planner.plan(observation, scene.task)
             timings.update(plan.timings)
             if on_plan is not None:
                 try:
@@ -74,24 +107,31 @@ def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: 
                     record["on_plan_error"] = f"{type(exc).__name__}: {exc}"
             record.update(reliable=plan.reliable, warnings=plan.warnings[:5], grasp_kind=plan.grasp and plan.grasp.kind)
             t0 = time.perf_counter()
-            result = backends.embodiment.execute(scene, plan, cap - steps)
+            with running(backends.embodiment):
+                result = backends.embodiment.execute(scene, plan, cap - steps)
             timings["execute"] = time.perf_counter() - t0
             steps += result.steps
             record.update(steps=result.steps, outcome=result.reason, **result.details)
-            success = result.success or scene.success()
-        except PartflowError as exc:
+            with running(backends.suite):
+                success = result.success or scene.success()
+        except Exception as exc:  # noqa: BLE001 - sorted by type: an outcome is a failure, anything else an error
+            if not is_planning_outcome(exc):
+                _add(totals, timings)
+                return EpisodeResult.errored(task, camera, seed, exc, steps=min(steps, cap), attempts=attempts,
+                                             timings=totals, plan_timings=plan_timings,
+                                             wall_s=time.perf_counter() - start)
             record.update(error=f"{type(exc).__name__}: {exc}")
             steps += 1  # a failed plan costs the loop a step, so a scene that always fails cannot loop forever
-        except Exception as exc:  # noqa: BLE001 - a backend bug must not kill a whole benchmark run; it is recorded
-            record.update(error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
-            steps += 1
-        for k, v in timings.items():
-            totals[k] = totals.get(k, 0.0) + v
-        plan_timings.append(timings)
-        attempts.append(record)
+        _add(totals, timings)
         if success or steps >= cap:
             break
     return EpisodeResult(task=task, camera=camera, seed=seed, success=bool(success),
                          replans=len(attempts) - 1, steps=min(steps, cap), timings=totals, plan_timings=plan_timings,
-                         attempts=attempts, wall_s=time.perf_counter() - start)
+                         attempts=attempts, wall_s=time.perf_counter() - start,
+                         status="success" if success else "failure")
+
+
+def _add(totals: dict[str, float], timings: dict[str, float]) -> None:
+    for k, v in timings.items():
+        totals[k] = totals.get(k, 0.0) + v
 

@@ -8,27 +8,22 @@ task-camera success rates, as in the paper.
 from __future__ import annotations
 
 import json
-import multiprocessing
-import os
 import statistics
+import sys
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from partflow.config import ResolvedConfig, atomic_write_text, resolve_config
-from partflow.errors import ConfigError
+from partflow.config import ResolvedConfig, atomic_write_text
+from partflow.episodes import EpisodeKey
+from partflow.errors import ConfigError, EpisodeError
+from partflow.executors import EXECUTORS, Executor, InProcessExecutor, LocalPoolExecutor
+from partflow.guard import running
+from partflow.results import check_records, episode_status, load_results
+from partflow.session import Backends
 
 PERCEPTION_EXCLUDED = ("generate", "execute")
 """Stages outside the 'planning overhead' budget: video generation and execution."""
-
-
-@dataclass(frozen=True)
-class EpisodeKey:
-    task: str
-    camera: str
-    seed: int
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -54,34 +49,7 @@ def parse_seeds(text: str) -> list[int]:
 
 
 # ----------------------------------------------------------------------------------------------------------------------
-# running episodes (in this process or in worker processes)
-
-_WORKER: dict[str, Any] = {}
-
-
-def _worker_init(raw_config: dict[str, Any], overrides: list[str], threads: int | None = None) -> None:
-    if threads is not None:  # before any backend imports a numeric library: N workers share the cores, not N x all
-        for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-            os.environ.setdefault(name, str(threads))
-    from partflow.plugins import load_plugins
-    from partflow.session import build_backends
-
-    plugins = load_plugins()
-    config = resolve_config(raw_config, plugins.registry, overrides)
-    _WORKER.update(config=config, backends=build_backends(config, plugins.registry), scenes={})
-
-
-def _run_one(key: EpisodeKey, max_replans: int) -> dict[str, Any]:
-    from partflow.closed_loop import run_episode
-
-    config: ResolvedConfig = _WORKER["config"]
-    backends = _WORKER["backends"]
-    scenes: dict[str, Any] = _WORKER["scenes"]
-    if key.task not in scenes:
-        scenes[key.task] = backends.suite.make_scene(key.task)
-    scene = scenes[key.task]
-    scene.reset(key.seed)
-    return run_episode(backends, config, scene, key.task, key.camera, key.seed, max_replans=max_replans).to_dict()
+# running episodes
 
 
 def _progress(total: int, initial: int, desc: str):
@@ -90,77 +58,132 @@ def _progress(total: int, initial: int, desc: str):
     return tqdm(total=total, initial=initial, desc=desc, unit="episode", dynamic_ncols=True)
 
 
-def evaluate(config: ResolvedConfig, raw_config: dict[str, Any], tasks: Sequence[str] | None,
-             cameras: Sequence[str] | None, seeds: Sequence[int], out_dir: Path, *, max_replans: int = 10,
-             workers: int = 1, progress: bool = True) -> dict[str, Any]:
-    """Run every (task, camera, seed) not already in ``out_dir/results.json`` and rewrite the outputs."""
-    from partflow.plugins import load_plugins
-    from partflow.session import build_backends
+def make_executor(kind: str, config: ResolvedConfig, raw_config: dict[str, Any], backends: Backends, workers: int,
+                  out_dir: Path, address: str | None = None) -> Executor:
+    """The executor ``partflow eval --executor KIND`` runs on (the local pool is in-process at one worker)."""
+    if kind == "local":
+        if address:
+            raise ConfigError("--address names a Ray cluster; it needs --executor ray")
+        if workers <= 1:
+            return InProcessExecutor(config, backends)
+        return LocalPoolExecutor(raw_config, config.overrides, workers)
+    if kind == "ray":
+        from partflow.ray_executor import RayExecutor
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    plugins = load_plugins()
-    backends = build_backends(config, plugins.registry)
+        return RayExecutor(raw_config, config.overrides, workers, address, out_dir / ".ray")
+    raise ConfigError(f"unknown executor {kind!r}; executors: {', '.join(EXECUTORS)}")
+
+
+def _episode_axes(backends: Backends, tasks: Sequence[str] | None,
+                  cameras: Sequence[str] | None) -> tuple[list[str], list[str]]:
+    """The tasks and cameras to run, checked against the suite's (named errors list the known ones)."""
     if backends.suite is None:
         raise ConfigError("partflow eval needs a [suite] in the config")
+    if backends.embodiment is None:
+        raise ConfigError("partflow eval runs closed-loop episodes: it needs an [embodiment] in the config")
     all_tasks = list(backends.suite.tasks)
     tasks = list(tasks or all_tasks)
     bad = [t for t in tasks if t not in all_tasks]
     if bad:
         raise ConfigError(f"unknown task(s) {', '.join(bad)}; the suite has {', '.join(all_tasks)}")
-    probe = backends.suite.make_scene(tasks[0])
-    all_cameras = list(probe.cameras)
-    probe.close()
-    cameras = list(cameras or all_cameras)
+    with running(backends.suite):
+        probe = backends.suite.make_scene(tasks[0])
+        try:
+            defaults, all_cameras = list(probe.cameras), list(probe.all_cameras)
+        finally:
+            probe.close()
+    cameras = list(cameras or defaults)  # the protocol's cameras unless others the scene renders are named
     bad = [c for c in cameras if c not in all_cameras]
     if bad:
         raise ConfigError(f"unknown camera(s) {', '.join(bad)}; the suite has {', '.join(all_cameras)}")
+    return tasks, cameras
 
-    results_path = out_dir / "results.json"
-    episodes: list[dict[str, Any]] = []
-    if results_path.exists():
-        previous = load_results(results_path)
-        if _without_run(previous.get("config")) != _without_run(config.to_dict()):
-            raise ConfigError(f"{results_path} holds results of a different config; use another --out directory "
-                              "(or delete it) to evaluate this one")
-        episodes = previous["episodes"]
-    done = {EpisodeKey(e["task"], e["camera"], e["seed"]) for e in episodes}
-    todo = [EpisodeKey(t, c, s) for t in tasks for c in cameras for s in seeds if EpisodeKey(t, c, s) not in done]
+
+def _previous_episodes(results_path: Path, config: ResolvedConfig) -> list[dict[str, Any]]:
+    """The checked records of an earlier run of the same config in this folder (bad ones dropped with a warning)."""
+    if not results_path.exists():
+        return []
+    previous = load_results(results_path)
+    if _without_run(previous.get("config")) != _without_run(config.to_dict()):
+        raise ConfigError(f"{results_path} holds results of a different config; use another --out directory "
+                          "(or delete it) to evaluate this one")
+    checked = check_records(previous["episodes"])
+    for message in checked.dropped:
+        warn(f"warning: {results_path}: dropped {message}; the episode will be rerun")
+    return checked.episodes
+
+
+def warn(message: str) -> None:
+    """A line on stderr that does not break a progress bar."""
+    from tqdm import tqdm
+
+    tqdm.write(message, file=sys.stderr)
+
+
+def evaluate(config: ResolvedConfig, raw_config: dict[str, Any], tasks: Sequence[str] | None,
+             cameras: Sequence[str] | None, seeds: Sequence[int], out_dir: Path, *, max_replans: int = 10,
+             workers: int = 1, progress: bool = True, keep_going: bool = False, executor: str = "local",
+             address: str | None = None) -> dict[str, Any]:
+    """Run every (task, camera, seed) not already done in ``out_dir/results.json`` and rewrite the outputs.
+
+    An episode that errors (a backend fault, see :mod:`partflow.closed_loop`) is printed on stderr when it happens and
+    recorded with ``status = "error"``; the evaluation stops there with :class:`~partflow.errors.EpisodeError` unless
+    ``keep_going``, in which case it runs the rest and raises at the end. A resume reruns errored episodes, never
+    failed ones.
+    """
+    from partflow.plugins import load_plugins
+    from partflow.session import build_backends
+
+    if max_replans < 0 or workers < 1:
+        raise ConfigError(f"max_replans must be >= 0 and workers >= 1, got {max_replans} and {workers}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    backends = build_backends(config, load_plugins().registry)
+    tasks, cameras = _episode_axes(backends, tasks, cameras)
+    episodes = _previous_episodes(out_dir / "results.json", config)
+    done = {_key(e) for e in episodes if episode_status(e) != "error"}
+    wanted = _keys(tasks, cameras, seeds)
+    todo = [key for key in wanted if key not in done]
+    rerun = set(todo)
+    episodes = [e for e in episodes if _key(e) not in rerun]  # an errored record is replaced by its rerun
     config.write(out_dir)
-
     meta = {"suite": config.backends["suite"].name, "oracles": config.oracles(), "max_replans": max_replans}
 
     def save() -> None:
         write_outputs(out_dir, {"config": config.to_dict(), **meta, "episodes": sort_episodes(episodes)})
 
-    initial = len(done & set(_keys(tasks, cameras, seeds)))
-    bar = _progress(initial + len(todo), initial, f"eval {out_dir.name}") if progress else None
+    errors: list[dict[str, Any]] = []
+    bar = _progress(len(wanted), len(wanted) - len(todo), f"eval {out_dir.name}") if progress else None
     try:
-        if workers <= 1:
-            _WORKER.update(config=config, backends=backends, scenes={})
-            for key in todo:
-                episodes.append(_run_one(key, max_replans))
+        with make_executor(executor, config, raw_config, backends, workers, out_dir, address) as pool:
+            for record in pool.run(todo, max_replans):
+                episodes.append(record)
                 save()
                 _tick(bar, episodes)
-        else:
-            # spawn, not fork: a forked child inherits the parent's OpenGL/EGL context and hangs when it renders
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=context,
-                                     initargs=(raw_config, config.overrides,
-                                               max(1, (os.cpu_count() or 1) // workers))) as pool:
-                futures = [pool.submit(_run_one, key, max_replans) for key in todo]
-                for future in as_completed(futures):
-                    episodes.append(future.result())
-                    save()
-                    _tick(bar, episodes)
+                if episode_status(record) == "error":
+                    errors.append(record)
+                    warn(f"error: {_episode_name(record)}: {record['error']['message']}")
+                    if not keep_going:
+                        break
     finally:
         if bar is not None:
             bar.close()
-        for scene in _WORKER.get("scenes", {}).values():
-            scene.close()
-        _WORKER.clear()
     save()
+    if errors:
+        first = errors[0]
+        more = "" if keep_going else " (stopped there; --keep-going records errors and runs the rest)"
+        raise EpisodeError(f"{len(errors)} episode(s) errored{more}; first: {_episode_name(first)}: "
+                           f"{first['error']['message']}. A backend error is not a robot failure: fix it and rerun the "
+                           "same command, which reruns the errored episodes.")
     return summarise(episodes)
+
+
+def _key(record: dict[str, Any]) -> EpisodeKey:
+    return EpisodeKey(record["task"], record["camera"], record["seed"])
+
+
+def _episode_name(record: dict[str, Any]) -> str:
+    return f"{record['task']}/{record['camera']}/seed {record['seed']}"
 
 
 def _without_run(config: dict[str, Any] | None) -> dict[str, Any]:
@@ -176,7 +199,8 @@ def _tick(bar, episodes: list[dict[str, Any]]) -> None:
     if bar is None:
         return
     wins = sum(e["success"] for e in episodes)
-    bar.set_postfix_str(f"success {wins}/{len(episodes)}")
+    errored = sum(episode_status(e) == "error" for e in episodes)
+    bar.set_postfix_str(f"success {wins}/{len(episodes)}" + (f", ERRORS {errored}" if errored else ""))
     bar.update(1)
 
 
@@ -184,23 +208,13 @@ def sort_episodes(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return sorted(episodes, key=lambda e: (e["task"], e["camera"], e["seed"]))
 
 
-def load_results(path: Path) -> dict[str, Any]:
-    """Read a results.json, with a clear error for a broken file."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"cannot read {path}: {exc}") from exc
-    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
-        raise ConfigError(f"{path} is not a partflow results file (no 'episodes' list)")
-    return data
-
-
 # ----------------------------------------------------------------------------------------------------------------------
 # summaries and outputs
 
 
 def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Success per task x camera, per task, overall (mean of task-camera rates), and median stage timings per plan."""
+    """Success per task x camera, per task, overall (mean of task-camera rates), errored episodes (they count as no
+    success: a crash is not a success), and median stage timings per plan."""
     cells: dict[tuple[str, str], list[bool]] = {}
     for e in episodes:
         cells.setdefault((e["task"], e["camera"]), []).append(bool(e["success"]))
@@ -213,9 +227,15 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     median_stage = {s: statistics.median([p[s] for p in plans if s in p]) for s in stages}
     overhead = [sum(v for k, v in p.items() if not any(x in k for x in PERCEPTION_EXCLUDED)) for p in plans]
     plan_time = [sum(v for k, v in p.items() if "execute" not in k) for p in plans]
+    errors_per_task: dict[str, int] = {}
+    for e in episodes:
+        if episode_status(e) == "error":
+            errors_per_task[e["task"]] = errors_per_task.get(e["task"], 0) + 1
     return {
         "episodes": len(episodes),
         "successes": sum(bool(e["success"]) for e in episodes),
+        "errors": sum(errors_per_task.values()),
+        "errors_per_task": errors_per_task,
         "overall": statistics.fmean(rates.values()) if rates else 0.0,
         "per_task": per_task,
         "per_cell": {f"{t}/{c}": r for (t, c), r in sorted(rates.items())},
@@ -254,19 +274,24 @@ def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict
     cams = summary["cameras"]
     oracle = f" (ORACLE backends: {', '.join(results['oracles'])})" if results.get("oracles") else ""
     lines = [f"# {label}: {results.get('suite', '')} success rates (%){oracle}", "",
-             f"{summary['episodes']} episodes, {summary['successes']} successes; overall = mean of the "
-             f"{len(summary['per_cell'])} task-camera success rates; up to {results.get('max_replans')} replans.", ""]
-    header = "| method | " + " | ".join(tasks) + " | overall |"
-    lines += [header, "|" + "---|" * (len(tasks) + 2)]
+             f"{summary['episodes']} episodes, {summary['successes']} successes, {summary.get('errors', 0)} errored "
+             f"(a backend error, counted as no success); overall = mean of the {len(summary['per_cell'])} task-camera "
+             f"success rates; up to {results.get('max_replans')} replans.", ""]
+    header = "| method | " + " | ".join(tasks) + " | overall | errored episodes |"
+    lines += [header, "|" + "---|" * (len(tasks) + 3)]
     row = [f"{summary['per_task'][t]:.1f}" for t in tasks]
-    lines.append(f"| **partflow ({label})** | " + " | ".join(row) + f" | **{summary['overall']:.1f}** |")
+    lines.append(f"| **partflow ({label})** | " + " | ".join(row) + f" | **{summary['overall']:.1f}** | "
+                 f"{summary.get('errors', 0)} |")
     for cam in cams:
         vals = [summary["per_cell"].get(f"{t}/{cam}") for t in tasks]
         cells = ["-" if v is None else f"{v:.1f}" for v in vals]
-        lines.append(f"| &nbsp;&nbsp;camera {cam} | " + " | ".join(cells) + " | |")
+        lines.append(f"| &nbsp;&nbsp;camera {cam} | " + " | ".join(cells) + " | | |")
+    errors = summary.get("errors_per_task", {})
+    if errors:
+        lines.append("| &nbsp;&nbsp;errored episodes | " + " | ".join(str(errors.get(t, 0)) for t in tasks) + " | | |")
     for name, ref in refs.items():
         cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {ref.get('overall', float('nan')):.1f} |")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {ref.get('overall', float('nan')):.1f} | |")
     lines += ["", "Median seconds per plan, by stage: "
               + ", ".join(f"{k} {v:.3f}" for k, v in summary["median_stage_s"].items()),
               "", "Median planning overhead per plan (all stages but video generation and execution): "

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from partflow.config import ResolvedConfig
 from partflow.errors import ConfigError
-from partflow.interfaces import Embodiment, GraspDetector, Scene, Segmenter, Suite, Tracker, VideoGenerator
+from partflow.interfaces import Backend, Embodiment, GraspDetector, Scene, Segmenter, Suite, Tracker, VideoGenerator
 from partflow.planner import Planner, PlannerOptions
 from partflow.registry import BackendRegistry
 from partflow.types import Observation, Plan
@@ -24,6 +24,15 @@ class Backends:
     grasp_detector: GraspDetector | None = None
     embodiment: Embodiment | None = None
     suite: Suite | None = None
+
+    def built(self) -> dict[str, Backend]:
+        """The configured backends by role."""
+        return {f.name: b for f in fields(self) if (b := getattr(self, f.name)) is not None}
+
+    def provenance(self) -> dict[str, str]:
+        """Role -> ``name (distribution version)`` of every backend, for results records."""
+        return {role: f"{b.backend_name} ({b.backend_distribution})" if b.backend_distribution else b.backend_name
+                for role, b in self.built().items()}
 
     def bind_scene(self, scene: Scene | None) -> None:
         for backend in (self.segmenter, self.video_generator, self.tracker, self.grasp_detector, self.embodiment):
