@@ -6,10 +6,10 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import open3d  # noqa: F401
+import partflow_registration  # noqa: F401
 import pytest
 
-pytest.importorskip("open3d")
-pytest.importorskip("partflow_registration")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from partflow_registration.params import RegistrationParams, RetrievalParams  # noqa: E402
@@ -249,7 +249,7 @@ def test_bad_inputs_are_clear_errors():
     video = render(poses, masks=False)
     part = PartMask(mask=render(poses[:2]).masks[0])
     queries = queries_of(part.mask)
-    with pytest.raises(PlanningError, match="needs a video with per-frame part masks"):
+    with pytest.raises(ConfigError, match="needs a video with per-frame part masks"):
         tracker.track(video, queries, part)
     masks = render(poses).masks
     empty = masks.copy()
@@ -290,9 +290,10 @@ def test_registered_through_the_plugin_with_checked_parameters():
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     """Demonstrations of 'slide' and 'lift' from the front camera, 3 seeds each, 4 future frames at 96 x 72."""
-    pytest.importorskip("mujoco")
-    pytest.importorskip("partflow_testscene")
-    pytest.importorskip("h5py")
+    import h5py  # noqa: F401
+    import mujoco  # noqa: F401
+    import partflow_testscene  # noqa: F401
+
     from partflow.dataset import record
     from partflow.plugins import load_plugins
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from partflow.errors import PlanningError, UnreachableError
+from partflow.errors import ConfigError, UnreachableError
 from partflow.geometry.trajectory import densify
 from partflow.interfaces import Embodiment, ExecutionResult, GripperModel, Scene
 from partflow.types import Plan
@@ -112,7 +112,7 @@ class SawyerEmbodiment(Embodiment):
         if not hasattr(scene, "step_mocap"):
             return super().execute(scene, plan, max_steps)
         if plan.grasp is None:
-            raise PlanningError("the Sawyer needs a grasp (configure a [grasp_detector])")
+            raise ConfigError("the Sawyer needs a grasp (configure a [grasp_detector])")
         reachable = plan.diagnostics.get("reachable_waypoints")
         if reachable is not None and reachable < len(plan.trajectory):
             return ExecutionResult(0, False, "unreachable",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from partflow.errors import InputError, PlanningError
+from partflow.errors import ConfigError, InputError, PlanningError
 from partflow.geometry.camera import backproject, project, sample_depth, transform_points
 from partflow.interfaces import Segmenter, Tracker, VideoGenerator
 from partflow.types import Observation, PartMask, RGBDVideo, Tracks
@@ -54,7 +54,7 @@ class OracleTracker(Tracker):
 
     def track(self, video: RGBDVideo, queries: np.ndarray, mask: PartMask) -> Tracks:
         if video.part_poses is None:
-            raise PlanningError(
+            raise ConfigError(
                 f"the oracle tracker needs a simulator video with ground-truth part poses; '{video.source}' has none. "
                 "Use it with an oracle video generator, or pick a non-oracle tracker (e.g. lucas-kanade).")
         p: OracleTrackerParams = self.params

@@ -38,7 +38,7 @@ import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
-from partflow.errors import InputError, PlanningError
+from partflow.errors import ConfigError, InputError, PlanningError
 from partflow.geometry.camera import backproject, project, sample_valid_depth, transform_points
 from partflow.interfaces import Tracker
 from partflow.types import CameraIntrinsics, PartMask, RGBDVideo, Tracks
@@ -315,7 +315,7 @@ class RegistrationTracker(Tracker):
         p: RegistrationParams = self.params
         t_start = time.perf_counter()
         if video.masks is None:
-            raise PlanningError(
+            raise ConfigError(
                 f"the registration tracker needs a video with per-frame part masks (RGBDVideo.masks); the video from "
                 f"'{video.source}' has none. Use a video generator that predicts the part's mask (oracle-rollout, "
                 "retrieval, the video model), or a tracker that follows image texture (rgbd-rigid, lucas-kanade).")
