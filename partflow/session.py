@@ -6,6 +6,7 @@ from dataclasses import dataclass, fields
 
 from partflow.config import ResolvedConfig
 from partflow.errors import ConfigError
+from partflow.guard import running
 from partflow.interfaces import Backend, Embodiment, GraspDetector, Scene, Segmenter, Suite, Tracker, VideoGenerator
 from partflow.planner import Planner, PlannerOptions
 from partflow.registry import BackendRegistry
@@ -63,8 +64,13 @@ def open_scene(backends: Backends, config: ResolvedConfig, task: str | None = No
     task = task or config.run.task or tasks[0]
     if task not in tasks:
         raise ConfigError(f"unknown task '{task}' for suite '{config.backends['suite'].name}'; tasks: {', '.join(tasks)}")
-    scene = backends.suite.make_scene(task)
-    scene.reset(config.run.seed if seed is None else seed)
+    with running(backends.suite):
+        scene = backends.suite.make_scene(task)
+        try:
+            scene.reset(config.run.seed if seed is None else seed)
+        except BaseException:
+            scene.close()
+            raise
     return scene
 
 
@@ -75,6 +81,7 @@ def plan_on_scene(backends: Backends, config: ResolvedConfig, scene: Scene,
     if camera not in scene.cameras:
         raise ConfigError(f"unknown camera '{camera}'; this scene has {', '.join(scene.cameras)}")
     backends.bind_scene(scene)
-    observation = scene.observe(camera)
+    with running(backends.suite):
+        observation = scene.observe(camera)
     plan = backends.planner(config).plan(observation, scene.task)
     return plan, observation
