@@ -12,8 +12,11 @@ from partflow.plugins import PluginSet, load_plugins
 
 
 def _print_failures(plugins: PluginSet) -> None:
+    """Warn (on stderr) about every plugin that failed and every backend name that several distributions claim."""
     for failure in plugins.failures:
         print(f"warning: {failure}", file=sys.stderr)
+    for conflict in plugins.conflict_warnings():
+        print(f"warning: {conflict}", file=sys.stderr)
 
 
 def cmd_backends(args: argparse.Namespace) -> int:
@@ -21,16 +24,19 @@ def cmd_backends(args: argparse.Namespace) -> int:
     _print_failures(plugins)
     listing = plugins.registry.by_role()
     if args.json:
-        out = {"roles": listing, "failures": [vars(f) for f in plugins.failures]}
+        out = {"roles": listing, "conflicts": plugins.registry.conflicts(),
+               "failures": [vars(f) for f in plugins.failures]}
         print(json.dumps(out, indent=2))
         return 0
+    width = max([18, *(len(b["use"]) + 2 for backends in listing.values() for b in backends)])
     for role, backends in listing.items():
         print(f"{role}:")
         if not backends:
             print("  (none installed)")
         for b in backends:
             tag = " [ORACLE]" if b["oracle"] else ""
-            print(f"  {b['name']:<18}{tag:<9} from {b['distribution'] or b['plugin']}: {b['description']}")
+            source = " ".join(x for x in (b["distribution"] or b["plugin"], b["version"]) if x)
+            print(f"  {b['use']:<{width}}{tag:<9} from {source}: {b['description']}")
     return 0
 
 

@@ -53,10 +53,14 @@ SECTIONS = (*ROLES, *OPTION_SECTIONS)
 
 @dataclass
 class BackendChoice:
+    """The backend configured for a role: its name as written (bare or ``distribution:name``), its parameters, and
+    who provided it."""
+
     role: str
     name: str
     params: Any  # the backend's validated parameter dataclass (or None)
     oracle: bool = False
+    distribution: str = ""  # the providing distribution and its version (BackendSpec.provenance), for the record
 
 
 @dataclass
@@ -81,16 +85,26 @@ class ResolvedConfig:
         """``role:name`` of every oracle backend in use, for labelling outputs."""
         return [f"{c.role}:{c.name}" for c in self.backends.values() if c.oracle]
 
+    def provenance(self) -> dict[str, str]:
+        """Role -> ``name from distribution version``: which installed package provided each backend."""
+        return {role: f"{c.name} from {c.distribution or 'an unknown distribution'}" for role, c in self.backends.items()}
+
     def write(self, out_dir: Path) -> Path:
-        """Write ``config.toml`` (rerunnable) and ``config.json`` beside a run's outputs."""
+        """Write ``config.toml`` (rerunnable) and ``config.json`` beside a run's outputs.
+
+        Both name each backend's distribution and version: comment lines in ``config.toml`` (so a rerun from it resolves
+        to the same config) and a ``provenance`` entry in ``config.json``.
+        """
         out_dir.mkdir(parents=True, exist_ok=True)
         header = [f"# resolved partflow config (from {self.source or 'defaults'})"]
         header += [f"# override: --set {o}" for o in self.overrides]
         if self.oracles():
             header.append(f"# ORACLE backends in use: {', '.join(self.oracles())}")
+        header += [f"# {role}: {text}" for role, text in self.provenance().items()]
         path = out_dir / "config.toml"
         atomic_write_text(path, "\n".join(header) + "\n" + dump_toml(self.to_dict()))
-        atomic_write_text(out_dir / "config.json", json.dumps(self.to_dict(), indent=2) + "\n")
+        document = {**self.to_dict(), "provenance": self.provenance()}
+        atomic_write_text(out_dir / "config.json", json.dumps(document, indent=2) + "\n")
         return path
 
     def build(self, registry: BackendRegistry, role: str) -> Backend:
@@ -187,7 +201,7 @@ def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: li
         direct = {k: v for k, v in section.items() if k != "name" and not isinstance(v, dict)}
         kept = {k: v for k, v in section.items() if isinstance(v, dict)}
         for other in kept:
-            if other not in registry.names(role):
+            if not registry.accepts(role, other):
                 raise ConfigError(f"[{role}.{other}]: '{other}' is not a known {role} backend; known: "
                                   f"{', '.join(registry.names(role))}")
         values = {**kept.get(name, {}), **direct}
@@ -199,7 +213,7 @@ def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: li
                                   f"backend's parameters under [{role}.<name>] so that --set {role}.name=... can switch "
                                   "backends)") from exc
             raise
-        backends[role] = BackendChoice(role, name, params, spec.oracle)
+        backends[role] = BackendChoice(role, name, params, spec.oracle, spec.provenance)
 
     options = {}
     for section, cls in OPTION_SECTIONS.items():

@@ -80,3 +80,20 @@ def is_planning_outcome(exc: BaseException) -> bool:
     if isinstance(exc, BackendError):
         return is_planning_outcome(exc.cause)
     return isinstance(exc, PlanningError)
+
+
+class BackendConflictError(UnknownBackendError):
+    """Several distributions registered the same backend name of a role: the bare name picks none of them.
+
+    Each stays usable under its qualified name ``distribution:name``; the message names every distribution (with its
+    version) and says how to pick one in a config or with ``--set``.
+    """
+
+    def __init__(self, role: str, name: str, providers: list[str], qualified: list[str] | None = None) -> None:
+        self.role = role
+        self.name = name
+        self.providers = list(providers)
+        qualified = list(qualified or [])
+        example = f" (e.g. [{role}] name = \"{qualified[0]}\" or --set {role}.name={qualified[-1]})" if qualified else ""
+        super().__init__(f"{role} '{name}' is registered by {len(self.providers)} distributions: "
+                         f"{', '.join(self.providers)}; pick one as distribution:name{example}")

@@ -28,8 +28,11 @@ def test_the_installed_package_is_discovered_with_its_distribution(installed):
     _, env = installed
     out = subprocess.run([sys.executable, "-m", "partflow.cli", "backends", "--json"], env=env, capture_output=True,
                          text=True, check=True)
-    embodiments = {b["name"]: b for b in json.loads(out.stdout)["roles"]["embodiment"]}
+    data = json.loads(out.stdout)
+    embodiments = {b["name"]: b for b in data["roles"]["embodiment"]}
     assert embodiments["floating-gripper"]["distribution"] == "partflow-example-embodiment"
+    assert embodiments["floating-gripper"]["version"] == "0.1.0"  # pyproject.toml's version, as installed
+    assert embodiments["floating-gripper"]["use"] == "floating-gripper" and not data["conflicts"]
 
 
 def _plan(env, out_dir, *overrides):
