@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from partflow.errors import PartflowError
+from partflow.errors import EpisodeError, PartflowError
+from partflow.executors import EXECUTORS
 from partflow.plugins import PluginSet, load_plugins
 
 
@@ -88,7 +89,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     raw = load_config_file(args.config)
     config = resolve_config(raw, plugins.registry, args.set, source=args.config)
     summary = evaluate(config, raw, _split(args.tasks), _split(args.cameras), parse_seeds(args.seeds), Path(args.out),
-                       max_replans=args.max_replans, workers=args.workers, progress=not args.no_progress)
+                       max_replans=args.max_replans, workers=args.workers, progress=not args.no_progress,
+                       keep_going=args.keep_going, executor=args.executor, address=args.address or None)
     print(f"{summary['successes']}/{summary['episodes']} episodes succeeded; overall {summary['overall']:.1f}% "
           f"(mean of task-camera rates). Outputs: {args.out}/results.json, results.md, success.png")
     return 0
@@ -114,9 +116,7 @@ def cmd_record(args: argparse.Namespace) -> int:
                          num_frames=args.frames, suite_name=config.backends["suite"].name,
                          progress=not args.no_progress)
     finally:
-        close = getattr(suite, "close", None)
-        if callable(close):
-            close()
+        suite.close()
     if summary.failed:
         names = ", ".join(p.relative_to(Path(args.out)).as_posix() for p in summary.failed)
         print(f"the scripted expert failed in {len(summary.failed)} episode(s), recorded as no demonstration "
@@ -145,8 +145,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         recorder.detach()
         scene.close()
-    record = {**result.to_dict(), "oracles": config.oracles()}
+    record = {**result.to_dict(), "oracles": config.oracles(), "backends": backends.provenance()}
     atomic_write_text(out / "episode.json", json.dumps(record, indent=2) + "\n")
+    if result.status == "error":
+        print(f"error: {task} / {camera} / seed {config.run.seed} stopped on a backend error (not a robot failure): "
+              f"{result.error['message']}. Wrote {out}/episode.json", file=sys.stderr)
+        return 1
     print(f"{task} / {camera} / seed {config.run.seed}: {'SUCCESS' if result.success else 'FAILURE'} after "
           f"{result.replans} replans and {result.steps} env steps. Wrote {out}/episode.json, {out}/plan_*.png"
           + (f", {film}" if film else ""))
@@ -294,6 +298,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_episode_args(p, "0-24")
     p.add_argument("--max-replans", type=int, default=10, help="replans after the first plan (default 10)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1; timings are cleanest at 1)")
+    p.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help="where episodes run: local (a process pool of --workers; in-process at 1) or ray (--workers "
+                        "Ray actors, on this machine or on the cluster at --address)")
+    p.add_argument("--address", default="", help="a running Ray cluster's address, e.g. 10.0.0.1:6379 (--executor ray)")
+    p.add_argument("--keep-going", action="store_true",
+                   help="record an errored episode (a backend error, not a robot failure) and go on; exit 1 at the end")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_eval)
@@ -381,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except EpisodeError as exc:  # the evaluation ran, and an episode's backend failed
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
     except PartflowError as exc:
         print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2

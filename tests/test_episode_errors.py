@@ -191,3 +191,16 @@ def test_keep_going_records_every_errored_episode_then_fails(tmp_path, broken_or
     episodes = json.loads((tmp_path / "results.json").read_text())["episodes"]
     assert [(e["seed"], e["status"], e["error"]["role"]) for e in episodes] == [(0, "error", "tracker"),
                                                                                  (1, "error", "tracker")]
+
+
+def test_run_exits_1_on_a_backend_error_and_names_it(tmp_path, broken_oracle_tracker, capsys):
+    from partflow.cli import main
+
+    code = main(["run", "--config", "examples/metaworld-oracle.toml", "--set", "run.task=faucet-open", "--out",
+                 str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "backend error (not a robot failure): tracker 'oracle' (partflow-oracles" in err
+    assert "InputError: track points must have dtype float32" in err
+    episode = json.loads((tmp_path / "episode.json").read_text())
+    assert episode["status"] == "error" and episode["error"]["role"] == "tracker"
