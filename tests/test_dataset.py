@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import os
 
+import h5py
 import numpy as np
 import pytest
 
 from partflow.errors import ConfigError, DatasetError
 from partflow.types import CameraIntrinsics, RGBDVideo
 
-h5py = pytest.importorskip("h5py")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from partflow import dataset  # noqa: E402
@@ -303,8 +303,9 @@ def test_record_with_a_registry_video_generator(tmp_path, testscene_suite):
 
 
 def test_cli_record_on_testscene(tmp_path, capsys):
-    pytest.importorskip("mujoco")
-    pytest.importorskip("partflow_testscene")
+    import mujoco  # noqa: F401
+    import partflow_testscene  # noqa: F401
+
     from partflow.cli import main
 
     out = tmp_path / "rec"

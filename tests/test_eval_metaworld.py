@@ -10,9 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-
-pytest.importorskip("metaworld")
+import metaworld  # noqa: F401
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "examples" / "metaworld-oracle.toml"

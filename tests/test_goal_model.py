@@ -8,10 +8,10 @@ import json
 import os
 
 import numpy as np
+import partflow_videomodel  # noqa: F401
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-pytest.importorskip("partflow_videomodel")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from partflow_videomodel.checkpoint import CheckpointError, MissingCheckpointError  # noqa: E402
@@ -145,9 +145,10 @@ def test_a_goal_model_folder_round_trips_and_a_broken_one_is_named(tmp_path):
 @pytest.fixture(scope="module")
 def slide_demos(tmp_path_factory):
     """'slide' from the front camera, seeds 100-103, 4 future frames at 96 x 72."""
-    pytest.importorskip("mujoco")
-    pytest.importorskip("partflow_testscene")
-    pytest.importorskip("partflow_registration")
+    import mujoco  # noqa: F401
+    import partflow_registration  # noqa: F401
+    import partflow_testscene  # noqa: F401
+
     from partflow.dataset import record
     from partflow.plugins import load_plugins
 

@@ -5,27 +5,25 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import fcl  # noqa: F401
 import numpy as np
+import open3d as o3d
+import partflow_grasping  # noqa: F401
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation
-
-from partflow.errors import ConfigError, InputError, PlanningError
-from partflow.interfaces import GripperModel
-from partflow.params import build_params
-from partflow.plugins import load_plugins
-
-o3d = pytest.importorskip("open3d")
-pytest.importorskip("fcl")
-pytest.importorskip("partflow_grasping")
-
 from partflow_grasping import plugin as grasping_plugin  # noqa: E402
 from partflow_grasping.antipodal import AntipodalGraspDetector  # noqa: E402
 from partflow_grasping.collision import VoxelCollider, gripper_in_collision  # noqa: E402
 from partflow_grasping.gripper import GripperGeometry  # noqa: E402
 from partflow_grasping.motion import facing_fraction  # noqa: E402
 from partflow_grasping.params import AntipodalParams  # noqa: E402
+from scipy.spatial.transform import Rotation
+
+from partflow.errors import ConfigError, InputError, PlanningError
+from partflow.interfaces import GripperModel
+from partflow.params import build_params
+from partflow.plugins import load_plugins
 
 # ----------------------------------------------------------------------------------------------------------------------
 # a realistic parallel-jaw gripper: 8.5 cm opening, fingers 1 x 2 x 4.5 cm (tips at z = 0), a palm box behind them

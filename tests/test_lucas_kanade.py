@@ -12,11 +12,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import partflow_opencv  # noqa: F401
 import pytest
 
 from partflow.types import CameraIntrinsics, PartMask, RGBDVideo, Tracks
-
-pytest.importorskip("partflow_opencv")
 
 H, W = 240, 320
 DEPTH_M = 1.0
@@ -153,7 +152,8 @@ def test_tracks_keep_the_interface_contract(registry):
 @pytest.mark.parametrize("task", ["hinge", "slide", "lift"])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_rgbd_rigid_recovers_the_testscene_motions_within_5mm_and_2deg(registry, task, seed):
-    pytest.importorskip("mujoco")
+    import mujoco  # noqa: F401
+
     from partflow.config import load_config
     from partflow.geometry.rigid import pose_error
     from partflow.session import build_backends, open_scene, plan_on_scene

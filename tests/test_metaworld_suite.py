@@ -8,13 +8,11 @@ import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, by anything
 
-import numpy as np
-import pytest
-
-pytest.importorskip("metaworld")
-pytest.importorskip("partflow_metaworld")
-
+import metaworld  # noqa: F401
 import mujoco  # noqa: E402
+import numpy as np
+import partflow_metaworld  # noqa: F401
+import pytest
 from partflow_metaworld.params import MetaWorldParams  # noqa: E402
 from partflow_metaworld.suite import VISUAL_GROUPS, MetaWorldScene, MetaWorldSuite  # noqa: E402
 from partflow_metaworld.tasks import TASKS  # noqa: E402

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import mujoco  # noqa: F401
 import numpy as np
 import pytest
-
-pytest.importorskip("mujoco")
 
 from partflow.config import load_config  # noqa: E402
 from partflow.errors import PartLeftFrameError, PlanningError, UnreachableError  # noqa: E402

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+import metaworld  # noqa: F401
 import numpy as np
 import pytest
-
-pytest.importorskip("metaworld")
 
 from partflow.errors import InputError, UnreachableError  # noqa: E402
 from partflow.geometry.rigid import pose_error  # noqa: E402

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import metaworld  # noqa: F401
 import numpy as np
 import pytest
-
-pytest.importorskip("metaworld")
-pytest.importorskip("torch")
+import torch  # noqa: F401
 
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 

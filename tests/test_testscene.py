@@ -13,9 +13,8 @@ from partflow.errors import ConfigError, PlanningError
 from partflow.plugins import load_plugins
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-mujoco = pytest.importorskip("mujoco")
-pytest.importorskip("partflow_testscene")
-
+import mujoco
+import partflow_testscene  # noqa: F401
 from partflow_testscene import plugin  # noqa: E402
 from partflow_testscene.mjcf import NOMINAL_PART_POS  # noqa: E402
 from partflow_testscene.motion import (  # noqa: E402
@@ -370,7 +369,7 @@ def test_oracle_future_restores_the_scene():
 @pytest.mark.parametrize("task", TASKS)
 def test_lucas_kanade_tracks_the_part_texture(futures, scenes, task):
     """The part's texture is trackable: pyramidal LK chained frame to frame stays within ~2 px of the ground truth."""
-    cv2 = pytest.importorskip("cv2")
+    import cv2
     video = futures[task, "front"]
     motion = scenes[task].ground_truth_motion()
     gray = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in video.rgb]

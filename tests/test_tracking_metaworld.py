@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import os
 
+import metaworld  # noqa: F401
 import numpy as np
 import pytest
 
-pytest.importorskip("metaworld")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from partflow.geometry.camera import depth_to_points  # noqa: E402

@@ -11,12 +11,12 @@ import json
 import os
 import shutil
 
+import h5py  # noqa: F401
 import numpy as np
+import partflow_videomodel  # noqa: F401
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-pytest.importorskip("partflow_videomodel")
-pytest.importorskip("h5py")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from partflow_videomodel.checkpoint import CheckpointError, load_trained  # noqa: E402
