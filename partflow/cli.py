@@ -9,6 +9,7 @@ from pathlib import Path
 
 from partflow.errors import EpisodeError, PartflowError
 from partflow.executors import EXECUTORS
+from partflow.paths import prepare_out_dir
 from partflow.plugins import PluginSet, load_plugins
 
 
@@ -46,6 +47,7 @@ def _open_episode(args: argparse.Namespace):
     from partflow.config import load_config
     from partflow.session import build_backends, open_scene
 
+    prepare_out_dir(args.out)
     plugins = load_plugins()
     _print_failures(plugins)
     config = load_config(args.config, plugins.registry, args.set)
@@ -84,6 +86,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from partflow.config import load_config_file, resolve_config
     from partflow.evaluation import evaluate, parse_seeds
 
+    prepare_out_dir(args.out)
     plugins = load_plugins()
     _print_failures(plugins)
     raw = load_config_file(args.config)
@@ -98,10 +101,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_record(args: argparse.Namespace) -> int:
     from partflow.config import parse_override, resolve_config
-    from partflow.dataset import check_seeds, record
+    from partflow.dataset import check_record_memory, check_seeds, record
     from partflow.errors import ConfigError
     from partflow.evaluation import parse_seeds
 
+    prepare_out_dir(args.out)
     seeds = parse_seeds(args.seeds)
     check_seeds(args.suite, seeds)  # before the (slow) suite is built
     for text in args.set:
@@ -110,6 +114,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     plugins = load_plugins()
     _print_failures(plugins)
     config = resolve_config({"suite": {"name": args.suite}}, plugins.registry, args.set, source="partflow record")
+    check_record_memory(args.frames, config.backends["suite"].params)  # before a clip too big for memory is rendered
     suite = config.build(plugins.registry, "suite")
     try:
         summary = record(suite, Path(args.out), tasks=_split(args.tasks), cameras=_split(args.cameras), seeds=seeds,
@@ -166,6 +171,7 @@ def cmd_train_goal(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise ConfigError(f"partflow train-goal needs the partflow-videomodel plugin ({exc}); install it with "
                           f"pip install -e plugins/videomodel") from exc
+    prepare_out_dir(args.out)
     if args.steps < 1 or args.batch_size < 1:
         raise ConfigError(f"--steps and --batch-size must be positive, got {args.steps} and {args.batch_size}")
     held = parse_seeds(args.holdout_seeds) if args.holdout_seeds else []
@@ -192,6 +198,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise ConfigError(f"partflow train needs the partflow-videomodel plugin ({exc}); install it with "
                           f"pip install -e plugins/videomodel") from exc
     from partflow.config import atomic_write_text
+
+    prepare_out_dir(args.out)
 
     config = load_train_config(args.config, args.set, args.steps)
     out = Path(args.out)
@@ -238,6 +246,7 @@ def cmd_video_report(args: argparse.Namespace) -> int:
     from partflow.evaluation import parse_seeds
     from partflow.video_report import Generator, video_report
 
+    prepare_out_dir(args.out)
     plugins = load_plugins()
     _print_failures(plugins)
     generators = []
@@ -263,6 +272,25 @@ def _add_episode_args(p: argparse.ArgumentParser, seeds: str) -> None:
     p.add_argument("--seeds", default=seeds, help=f"seeds, e.g. {seeds} or 0,3,5-7 (default {seeds})")
 
 
+def _int_at_least(minimum: int, what: str):
+    """An argparse ``type=`` that reads an integer >= ``minimum`` (argparse then exits 2 naming the option)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be {what} (>= {minimum}), got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"  # argparse names the type in some messages
+    return parse
+
+
+positive_int = _int_at_least(1, "a positive integer")
+nonnegative_int = _int_at_least(0, "0 or more")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="partflow", description="Plan robot actions from object-part scene flow.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -285,8 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(frames with the tracked part, scene flow, grasp, trajectory) and DIR/execution.png "
                                    "(the robot executing, where the suite can show it).")
     _add_config_args(p)
-    p.add_argument("--max-replans", type=int, default=10, help="replans after the first plan (default 10)")
-    p.add_argument("--film-every", type=int, default=10, help="env steps between execution frames (default 10)")
+    p.add_argument("--max-replans", type=nonnegative_int, default=10, help="replans after the first plan (default 10)")
+    p.add_argument("--film-every", type=positive_int, default=10, help="env steps between execution frames (default 10)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_run)
 
@@ -296,8 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the same DIR keeps finished episodes and runs only the rest.")
     _add_config_args(p)
     _add_episode_args(p, "0-24")
-    p.add_argument("--max-replans", type=int, default=10, help="replans after the first plan (default 10)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1; timings are cleanest at 1)")
+    p.add_argument("--max-replans", type=nonnegative_int, default=10, help="replans after the first plan (default 10)")
+    p.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1; timings are cleanest at 1)")
     p.add_argument("--executor", choices=EXECUTORS, default="local",
                    help="where episodes run: local (a process pool of --workers; in-process at 1) or ray (--workers "
                         "Ray actors, on this machine or on the cluster at --address)")
@@ -318,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="suite.KEY=VALUE",
                    help="override a suite parameter (repeatable), e.g. --set suite.width=640")
     _add_episode_args(p, "100-104")
-    p.add_argument("--frames", type=int, default=16, help="future frames N per clip (default 16; N+1 are stored)")
+    p.add_argument("--frames", type=positive_int, default=16, help="future frames N per clip (default 16; N+1 are stored)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_record)
@@ -334,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", required=True, help="TOML training config")
     p.add_argument("--data", required=True, help="dataset folder written by partflow record")
     p.add_argument("--out", required=True, help="output directory (the trained model)")
-    p.add_argument("--steps", type=int, default=None, help="total training steps (overrides train.steps)")
+    p.add_argument("--steps", type=positive_int, default=None, help="total training steps (overrides train.steps)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value (repeatable): model.size=32, train.lr=1e-3, or a bare key, size=32")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -349,10 +377,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "retrieval's.")
     p.add_argument("--data", required=True, help="dataset folder written by partflow record")
     p.add_argument("--out", required=True, help="output directory (the trained goal model)")
-    p.add_argument("--steps", type=int, default=2000, help="training steps (default 2000)")
-    p.add_argument("--batch-size", type=int, default=16, help="frames per step (default 16)")
+    p.add_argument("--steps", type=positive_int, default=2000, help="training steps (default 2000)")
+    p.add_argument("--batch-size", type=positive_int, default=16, help="frames per step (default 16)")
     p.add_argument("--holdout-seeds", default="", help="seeds left out of training and measured, e.g. 115-119")
-    p.add_argument("--max-shift", type=int, default=24, help="largest random shift of a frame, input pixels (24)")
+    p.add_argument("--max-shift", type=nonnegative_int, default=24, help="largest random shift of a frame, input pixels (24)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train_goal)
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +30,7 @@ from typing import Any
 
 from partflow.errors import ConfigError
 from partflow.interfaces import ROLES, Backend
-from partflow.params import build_params, param_fields, params_to_dict, parse_value
+from partflow.params import build_params, check_fields, param_fields, params_to_dict, parse_value, seed_field
 from partflow.planner import PlannerOptions
 from partflow.registry import BackendRegistry
 
@@ -39,12 +40,13 @@ class RunOptions:
     """The ``[run]`` section: which episode ``partflow plan`` plans on."""
 
     task: str = ""
+    """Task of the suite ('' for its first)."""
     camera: str = ""
-    seed: int = 0
+    """Camera of the suite ('' for its first)."""
+    seed: int = seed_field()
 
     def __post_init__(self) -> None:
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        check_fields(self)
 
 
 OPTION_SECTIONS: dict[str, type] = {"planner": PlannerOptions, "run": RunOptions}
@@ -72,11 +74,16 @@ class ResolvedConfig:
     run: RunOptions
     source: str = ""
     overrides: list[str] = field(default_factory=list)
+    kept: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Role -> backend name -> validated parameters of the ``[role.name]`` tables kept for unselected backends (so
+    ``--set role.name=...`` can switch to them); written back by :meth:`write`."""
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain TOML/JSON-ready values; kept tables of unselected backends are sub-tables of their role."""
         out: dict[str, Any] = {}
         for role, choice in self.backends.items():
-            out[role] = {"name": choice.name, **params_to_dict(choice.params)}
+            kept = {other: params_to_dict(params) for other, params in self.kept.get(role, {}).items()}
+            out[role] = {"name": choice.name, **params_to_dict(choice.params), **kept}
         out["planner"] = params_to_dict(self.planner)
         out["run"] = params_to_dict(self.run)
         return out
@@ -134,13 +141,27 @@ def _toml_value(value: Any) -> str:
     raise ConfigError(f"cannot write {type(value).__name__} to TOML")
 
 
+def _toml_key(key: str) -> str:
+    """A bare key where TOML allows one (``lucas-kanade``), else a quoted one."""
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
 def dump_toml(data: dict[str, dict[str, Any]]) -> str:
-    """A TOML writer for one level of tables of scalar/list values (all a resolved config holds)."""
-    lines = []
-    for section, values in data.items():
-        lines.append(f"[{section}]")
-        lines.extend(f"{k} = {_toml_value(v)}" for k, v in values.items() if v is not None)
+    """A TOML writer for tables of scalar/list values and their sub-tables (``[tracker]`` then
+    ``[tracker.lucas-kanade]``: all a resolved config holds); ``None`` values are left out."""
+    lines: list[str] = []
+
+    def table(path: list[str], values: dict[str, Any]) -> None:
+        lines.append(f"[{'.'.join(_toml_key(p) for p in path)}]")
+        lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in values.items()
+                     if v is not None and not isinstance(v, dict))
         lines.append("")
+        for k, v in values.items():
+            if isinstance(v, dict):
+                table([*path, k], v)
+
+    for section, values in data.items():
+        table([section], values)
     return "\n".join(lines)
 
 
@@ -157,11 +178,24 @@ def parse_override(text: str) -> tuple[str, str, Any]:
 
 
 def load_config_file(path: str | Path) -> dict[str, Any]:
+    """The raw TOML dict of a config file; a missing, unreadable, non-UTF-8 or invalid file is a ConfigError."""
     path = Path(path)
-    if not path.is_file():
+    if path.is_dir():
+        raise ConfigError(f"config path {path} is a directory, not a config file; pass a .toml file "
+                          "(e.g. examples/testscene.toml)")
+    if not path.exists():
         raise ConfigError(f"config file {path} does not exist")
     try:
-        return tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+    except PermissionError:
+        raise ConfigError(f"config file {path} cannot be read (permission denied); make it readable") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {path} cannot be read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {path} is not UTF-8 text (byte {exc.start}: {exc.reason}); TOML files are "
+                          "UTF-8: re-save it as UTF-8") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
 
@@ -188,6 +222,7 @@ def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: li
         raise ConfigError(f"unknown config section(s) {', '.join(unknown)}; valid sections: {', '.join(SECTIONS)}")
 
     backends: dict[str, BackendChoice] = {}
+    kept_tables: dict[str, dict[str, Any]] = {}
     for role in ROLES:
         if role not in data:
             continue
@@ -213,6 +248,17 @@ def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: li
                                   f"backend's parameters under [{role}.<name>] so that --set {role}.name=... can switch "
                                   "backends)") from exc
             raise
+        kept_params = {}
+        for other, other_values in kept.items():
+            if other != name:  # validated like the selected backend, so a typo is caught before it is needed
+                try:
+                    kept_params[other] = build_params(f"{role} '{other}'", registry.get(role, other).params,
+                                                      other_values)
+                except ConfigError as exc:
+                    raise ConfigError(f"{exc} (in the table [{role}.{other}] kept for --set {role}.name={other})") \
+                        from exc
+        if kept_params:
+            kept_tables[role] = kept_params
         backends[role] = BackendChoice(role, name, params, spec.oracle, spec.provenance)
 
     options = {}
@@ -220,8 +266,8 @@ def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: li
         values = data.get(section, {})
         if not isinstance(values, dict):
             raise ConfigError(f"[{section}] must be a table")
-        options[section] = build_params(f"[{section}]", cls, values)
-    return ResolvedConfig(backends, options["planner"], options["run"], source, overrides)
+        options[section] = build_params(section, cls, values)
+    return ResolvedConfig(backends, options["planner"], options["run"], source, overrides, kept_tables)
 
 
 def load_config(path: str | Path | None, registry: BackendRegistry, overrides: list[str] | None = None) -> ResolvedConfig:

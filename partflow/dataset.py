@@ -44,6 +44,7 @@ import numpy as np
 
 from partflow.errors import ConfigError, DatasetError, InputError, PartflowError
 from partflow.interfaces import Scene, Suite, VideoGenerator
+from partflow.params import params_to_dict
 from partflow.types import CameraIntrinsics, PartMask, RGBDVideo
 
 FORMAT_VERSION = 1
@@ -384,6 +385,50 @@ def check_seeds(suite_name: str, seeds: Iterable[int], forbidden_seeds: Iterable
         raise ConfigError(f"seed(s) {shown} are evaluation seeds of suite '{suite_name}' ({span}); recording "
                           f"demonstrations on them leaks the benchmark into training data. Use other seeds "
                           f"(the default is {DEFAULT_SEEDS[0]}-{DEFAULT_SEEDS[-1]}).")
+
+
+CLIP_BYTES_PER_PIXEL = 3 + 4 + 1 + 4
+"""Bytes one frame holds per pixel while a clip is rendered and written: RGB (uint8 x 3), depth (float32), part mask
+(bool), and the renderer's segmentation ids (int32) the mask is cut from."""
+
+
+def available_memory_bytes() -> int | None:
+    """Memory the system can still give this process (``MemAvailable``; ``SC_AVPHYS_PAGES`` where there is no
+    /proc/meminfo), or ``None`` when neither can be read."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError):
+        return None
+
+
+def check_record_memory(num_frames: int, suite_params: Any, available: int | None = None) -> int:
+    """Refuse a ``record --frames`` whose clip would not fit in memory, before anything is rendered.
+
+    One clip is held whole ((num_frames + 1) x height x width x :data:`CLIP_BYTES_PER_PIXEL` bytes, the image size
+    from the suite's ``width``/``height`` parameters) and must fit in half the available memory (``available``, default
+    :func:`available_memory_bytes`), leaving the rest to the simulator, the renderer and the HDF5 write. Returns the
+    estimate in bytes (0 when the suite declares no image size, or the available memory cannot be read).
+    """
+    size = params_to_dict(suite_params)
+    width, height = size.get("width"), size.get("height")
+    if not (isinstance(width, int) and isinstance(height, int)):
+        return 0
+    estimate = (int(num_frames) + 1) * width * height * CLIP_BYTES_PER_PIXEL
+    available = available_memory_bytes() if available is None else available
+    if available is not None and estimate > available // 2:
+        gib = 2**30
+        most = max(available // 2 // (width * height * CLIP_BYTES_PER_PIXEL) - 1, 0)
+        raise ConfigError(f"--frames {num_frames} needs about {estimate / gib:.1f} GiB for one {width}x{height} clip "
+                          f"({num_frames + 1} frames x {CLIP_BYTES_PER_PIXEL} bytes a pixel), more than the limit of "
+                          f"{available // 2 / gib:.1f} GiB (half the {available / gib:.1f} GiB of memory available); "
+                          f"use --frames {most} or fewer, or a smaller suite.width/suite.height")
+    return estimate
 
 
 @dataclass

@@ -187,8 +187,10 @@ def _episode_name(record: dict[str, Any]) -> str:
 
 
 def _without_run(config: dict[str, Any] | None) -> dict[str, Any]:
-    """The part of a config that decides episode outcomes (the [run] section only names `plan`/`run`'s episode)."""
-    return {k: v for k, v in (config or {}).items() if k != "run"}
+    """The part of a config that decides episode outcomes (the [run] section only names `plan`/`run`'s episode, and
+    the sub-tables kept for unselected backends are not used)."""
+    return {k: {key: x for key, x in v.items() if not isinstance(x, dict)} if isinstance(v, dict) else v
+            for k, v in (config or {}).items() if k != "run"}
 
 
 def _keys(tasks: Iterable[str], cameras: Iterable[str], seeds: Iterable[int]) -> list[EpisodeKey]:

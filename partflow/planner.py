@@ -21,6 +21,7 @@ from partflow.geometry.rigid import RigidFitOptions, fit_rigid, rotation_angle_d
 from partflow.geometry.scene_flow import LiftOptions, lift_tracks
 from partflow.geometry.trajectory import accumulate, apply_motion, carry_point
 from partflow.interfaces import Embodiment, GraspDetector, Segmenter, Tracker, VideoGenerator
+from partflow.params import check_fields, count, fraction, nonnegative, positive, ranged, seed_field
 from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidFit, Tracks
 
 
@@ -28,59 +29,51 @@ from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidF
 class PlannerOptions:
     """The ``[planner]`` section of a config."""
 
-    num_queries: int = 300
+    num_queries: int = count(300, minimum=3)
     """Query pixels sampled on the tracked part region of frame 0."""
-    query_edge_margin_px: int = 2
+    query_edge_margin_px: int = nonnegative(2, hi=1000)
     """Queries are kept this far from the region's boundary and from depth edges (their depth is unreliable)."""
     drop_depth_edges: bool = True
-    edge_threshold_m: float = 0.02
-    inlier_threshold_m: float = 0.01
-    rotation_evidence_m: float = 0.001
+    edge_threshold_m: float = positive(0.02)
+    inlier_threshold_m: float = positive(0.01)
+    rotation_evidence_m: float = nonnegative(0.001)
     """A fitted rotation must lower the inlier RMSE by this much over a pure translation to be kept (see
     :class:`~partflow.geometry.rigid.RigidFitOptions`); 0 keeps every fitted rotation."""
-    rotation_evidence_fraction: float = 0.4
+    rotation_evidence_fraction: float = fraction(0.4)
     """...and by this fraction of the translation-only RMSE (see :class:`~partflow.geometry.rigid.RigidFitOptions`)."""
     fit_reference: Literal["previous", "first"] = "previous"
     """'previous': fit T_n on frame n-1 -> n (the paper); 'first': fit frame 0 -> n and derive T_n (less drift)."""
-    min_plan_frames: int = 4
+    min_plan_frames: int = count(4)
     """When the part can no longer be followed (too few tracks survive), the plan is cut at the last frame it could
     be followed to, provided that is at least this many frames; otherwise planning fails with a named error."""
-    min_points: int = 12
+    min_points: int = count(12, minimum=3)
     """A frame-pair fit on fewer surviving points makes the plan unreliable."""
-    min_inlier_fraction: float = 0.5
-    max_rmse_m: float = 0.01
+    min_inlier_fraction: float = ranged(0.5, lo=0, lo_open=True, hi=1)
+    max_rmse_m: float = positive(0.01)
     """A fit whose inlier RMSE exceeds this makes the plan unreliable."""
     lost_tracks: Literal["mask-centroid", "cut"] = "mask-centroid"
     """What the fit does from the frame on which too few tracks survive (a part that spins, turns edge-on or is
     lifted fast): 'mask-centroid' follows the translation of the video's own part mask (median of its lifted depth)
     when the video carries masks, and cuts otherwise; 'cut' ends the plan at the last followable frame."""
-    grasp_rank_offset: int = 0
+    grasp_rank_offset: int = nonnegative(0)
     """Skip this many of the detector's best grasps (the closed loop raises it after a grasp failed in execution,
     so a replan tries the next grasp instead of repeating the failed one)."""
-    reach_budget_s: float = 4.0
+    reach_budget_s: float = positive(4.0)
     """Time allowed for checking candidate grasps against the embodiment's reach before giving up."""
-    max_step_rotation_deg: float = 30.0
+    max_step_rotation_deg: float = nonnegative(30.0, hi=180)
     """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
     fingers of the expert's video): the trajectory then carries the grasp point along the part, orientation fixed."""
-    grasp_candidates: int = 80
+    grasp_candidates: int = count(80)
     """With an embodiment, the first of this many ranked grasp poses (variants included, see :func:`pose_variants`)
     whose whole trajectory is reachable is used."""
-    scene_cloud_stride: int = 2
+    scene_cloud_stride: int = count(2)
     """Pixel stride of the scene cloud handed to the grasp detector for collision checks."""
-    border_margin_px: float = 3.0
+    border_margin_px: float = nonnegative(3.0)
     """A track lost within this distance of the image border counts as having left the frame."""
-    seed: int = 0
+    seed: int = seed_field()
 
     def __post_init__(self) -> None:
-        if self.num_queries < 3:
-            raise ValueError(f"num_queries must be at least 3, got {self.num_queries}")
-        if self.min_points < 3:
-            raise ValueError(f"min_points must be at least 3, got {self.min_points}")
-        if not 0 < self.min_inlier_fraction <= 1:
-            raise ValueError(f"min_inlier_fraction must be in (0, 1], got {self.min_inlier_fraction}")
-        for key in ("inlier_threshold_m", "max_rmse_m", "edge_threshold_m"):
-            if getattr(self, key) <= 0:
-                raise ValueError(f"{key} must be positive, got {getattr(self, key)}")
+        check_fields(self)  # the ranges declared above; each message names its key
 
 
 def sample_queries(region: np.ndarray, depth: np.ndarray, count: int, margin_px: int, edge_threshold_m: float,

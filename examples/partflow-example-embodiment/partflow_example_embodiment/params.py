@@ -4,20 +4,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from partflow.params import check_fields, positive, ranged
+
 
 @dataclass
 class FloatingGripperParams:
-    max_width: float = 0.08
+    max_width: float = ranged(0.08, lo=0, lo_open=True, hi=0.5, hi_open=True)
     """Largest finger opening, metres."""
-    workspace_min: tuple[float, float, float] = (-1.0, -1.0, 0.0)
-    workspace_max: tuple[float, float, float] = (1.0, 1.0, 1.5)
+    workspace_min: tuple[float, float, float] = ranged((-1.0, -1.0, 0.0), lo=-100, hi=100)
+    workspace_max: tuple[float, float, float] = ranged((1.0, 1.0, 1.5), lo=-100, hi=100)
     """The box (world frame, metres) the flange can reach."""
-    tcp_offset: float = 0.10
+    tcp_offset: float = positive(0.10, hi=1.0)
     """Distance from the flange to the point between the fingertips, along the approach axis."""
 
     def __post_init__(self) -> None:
-        if not 0 < self.max_width < 0.5:
-            raise ValueError(f"max_width must be in (0, 0.5) m, got {self.max_width}")
+        check_fields(self)
         if len(self.workspace_min) != 3 or len(self.workspace_max) != 3:
             raise ValueError("workspace_min and workspace_max need 3 values (x, y, z)")
         if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):

@@ -9,15 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-
-def _finite_positive(name: str, value: float) -> None:
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite positive number, got {value}")
-
-
-def _unit_interval(name: str, value: float) -> None:
-    if not math.isfinite(value) or not 0.0 <= value <= 1.0:
-        raise ValueError(f"{name} must be between 0 and 1, got {value}")
+from partflow.params import check_fields, count, fraction, nonnegative, positive, ranged
 
 
 def _vector3(name: str, value: tuple[float, ...], *, nonzero: bool) -> None:
@@ -32,116 +24,105 @@ class AntipodalParams:
     """How the antipodal detector samples, scores and checks candidates, and when it pushes instead of grasping."""
 
     # -- sampling ------------------------------------------------------------------------------------------------------
-    num_samples: int = 64
+    num_samples: int = count(64)
     """Surface points (farthest-point sampled on the downsampled part cloud) that seed candidates."""
-    num_approaches: int = 8
+    num_approaches: int = count(8, hi=360)
     """Approach directions tried around each closing axis, evenly spaced over 360 deg."""
-    depths: tuple[float, ...] = (0.015, 0.028, 0.04)
+    depths: tuple[float, ...] = nonnegative((0.015, 0.028, 0.04))
     """How far the fingertips reach past the part's front along the approach (clipped to 95% of the finger depth)."""
-    min_contact_depth: float = 0.01
+    min_contact_depth: float = positive(0.01)
     """The fingertips reach at least this far past the contact line, so the contacts are on the pads, not the tips."""
-    voxel_size: float = 0.004
+    voxel_size: float = positive(0.004)
     """Voxel size of the part downsampling (open3d) that normals, curvature and candidates are computed on."""
-    normal_radius: float = 0.008
+    normal_radius: float = positive(0.008)
     """Neighbourhood radius of the normal and curvature estimates."""
-    max_neighbors: int = 30
+    max_neighbors: int = count(30, hi=1000)
     """At most this many neighbours per normal estimate."""
-    max_curvature: float = 0.08
+    max_curvature: float = fraction(0.08)
     """Surface variation lambda_min / sum(lambda) above which a point is an edge/corner and seeds no candidate."""
-    viewpoint: tuple[float, float, float] | None = None
+    viewpoint: tuple[float, float, float] | None = ranged(None)
     """World position of the camera. If set, normals are turned toward it (right for single-view clouds);
     otherwise they are turned outward by a free-space test against the scene plus a vote away from the part centroid."""
 
     # -- antipodality --------------------------------------------------------------------------------------------------
-    friction_cone_deg: float = 20.0
+    friction_cone_deg: float = ranged(20.0, lo=0, lo_open=True, hi=90, hi_open=True)
     """Half-angle of the friction cone: the closing line must lie inside both contacts' cones."""
     allow_one_sided: bool = True
     """Also keep candidates whose far contact is not observed (single-view clouds see one side of a part): the far
     side either ends where the view does (a side wall is seen along the closing extent) or is extrapolated as a
     circle; they are scored with ``one_sided_weight``."""
-    one_sided_weight: float = 0.4
+    one_sided_weight: float = fraction(0.4)
     """Antipodality of a one-sided candidate is this x that of its observed contact; a two-sided (observed) pair
     scores 0.5-1, so below 0.5 observed pairs are preferred."""
-    one_sided_wall_fraction: float = 0.7
+    one_sided_wall_fraction: float = fraction(0.7)
     """A far contact seen edge-on is where the part ends (no extrapolation) when a side wall (normals across the
     closing axis, within twice ``unobserved_angle_deg``) is seen along at least this fraction of the closing extent;
     otherwise the hidden far side is extrapolated as a circle."""
-    unobserved_angle_deg: float = 10.0
+    unobserved_angle_deg: float = ranged(10.0, lo=0, lo_open=True, hi=45, hi_open=True)
     """A contact whose normal is within this of perpendicular to the closing axis is seen edge-on."""
 
     # -- scoring -----------------------------------------------------------------------------------------------------
     # score = antipodality x (weighted mean of the other terms); the weights below are normalised by their sum
-    weight_centring: float = 0.15
+    weight_centring: float = nonnegative(0.15)
     """The part fills the finger pads evenly (not at their edge)."""
-    weight_points: float = 0.15
+    weight_points: float = nonnegative(0.15)
     """There are points between the fingers (saturates at a surface over half the pad)."""
-    weight_approach: float = 0.3
+    weight_approach: float = nonnegative(0.3)
     """The approach follows ``approach_direction``."""
-    weight_visible_side: float = 0.15
+    weight_visible_side: float = nonnegative(0.15)
     """The approach comes from the side the part was seen from (against its mean outward normal)."""
-    weight_part_centre: float = 0.25
+    weight_part_centre: float = nonnegative(0.25)
     """The grasp is near the centre of the part's robust bounding box (balanced, away from its ends)."""
-    weight_across: float = 0.2
+    weight_across: float = nonnegative(0.2)
     """For elongated parts, the fingers close across the long (PCA) axis, pads along it."""
-    weight_contact_depth: float = 0.15
+    weight_contact_depth: float = nonnegative(0.15)
     """The contacts sit deep in the finger pads, not at the tips."""
-    lift_height: float = 0.03
+    lift_height: float = nonnegative(0.03)
     """When the predicted motion raises the part's body by more than this (m) and the body's cloud is given, the
     part-centre term measures from a balance point toward the body's centroid (0 turns this off)."""
-    sphere_tolerance: float = 0.08
+    sphere_tolerance: float = fraction(0.08)
     """A part whose surface fits a sphere (smaller than the opening) within this fraction of its radius (RMS) is
     grasped through the sphere's centre rather than its visible box centre (0: off)."""
-    balance_blend: float = 0.5
+    balance_blend: float = fraction(0.5)
     """Where the balance point lies from the part's centre (0) to the part point nearest the body's centroid (1)."""
-    approach_direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    approach_direction: tuple[float, float, float] = ranged((0.0, 0.0, -1.0))
     """Preferred approach in the world frame (default: straight down, world z up)."""
 
     # -- collisions ----------------------------------------------------------------------------------------------------
-    collision_voxel_size: float = 0.005
+    collision_voxel_size: float = positive(0.005)
     """The scene (and part) cloud becomes cubes of this side, one per occupied voxel, for the fcl check."""
-    collision_margin: float = 0.005
+    collision_margin: float = positive(0.005)
     """Clearance added on each side of the part between the fingers (>= sqrt(3)/2 x the collision voxel size)."""
-    max_grasps: int = 10
+    max_grasps: int = count(10)
     """At most this many collision-free grasps are returned, best first."""
-    nms_distance: float = 0.01
+    nms_distance: float = positive(0.01)
     """A grasp closer than this (and within ``nms_angle_deg``) to a better returned one is dropped as a duplicate."""
-    nms_angle_deg: float = 20.0
+    nms_angle_deg: float = nonnegative(20.0, hi=180)
 
     # -- pushing -------------------------------------------------------------------------------------------------------
-    push_min_travel: float = 0.002
+    push_min_travel: float = positive(0.002)
     """Below this the part does not move (no push)."""
-    push_max_travel: float = 0.10
+    push_max_travel: float = positive(0.10)
     """A push is a short stroke: the part's reference point travels at most this far."""
-    push_max_rotation_deg: float = 5.0
+    push_max_rotation_deg: float = nonnegative(5.0, hi=180)
     """A push barely rotates the part."""
-    push_max_lateral: float = 0.3
+    push_max_lateral: float = fraction(0.3)
     """Largest sideways deviation from the straight stroke, as a fraction of the travel (min 3 mm)."""
-    push_face_angle_deg: float = 35.0
+    push_face_angle_deg: float = ranged(35.0, lo=0, lo_open=True, hi=90, hi_open=True)
     """A point is on the pushed face when its outward normal is within this angle of the reversed push direction."""
-    push_min_face_fraction: float = 0.15
+    push_min_face_fraction: float = fraction(0.15)
     """A push needs at least this fraction of the part's points on a face the motion goes into..."""
-    push_sweep_fraction: float = 0.1
+    push_sweep_fraction: float = fraction(0.1)
     """...or this fraction of its points to run into other scene points when swept along the stroke (0: off)."""
-    push_sweep_radius: float = 0.01
+    push_sweep_radius: float = positive(0.01)
     """How near a swept part point must pass a scene point to count as running into it (m)."""
-    flat_thickness: float = 0.008
+    flat_thickness: float = positive(0.008)
     """A part thinner than this along its thinnest axis counts as flat: with no feasible grasp it is pushed instead."""
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.balance_blend <= 1.0:
-            raise ValueError(f"balance_blend must be in [0, 1], got {self.balance_blend!r}")
-        for name in ("num_samples", "num_approaches", "max_neighbors", "max_grasps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        check_fields(self)  # the declared ranges (finite numbers, counts >= 1, fractions in [0, 1], ...)
         if not self.depths:
             raise ValueError("depths must list at least one depth")
-        for i, d in enumerate(self.depths):
-            if not math.isfinite(d) or d < 0:
-                raise ValueError(f"depths[{i}] must be a finite depth >= 0, got {d}")
-        for name in ("voxel_size", "min_contact_depth", "normal_radius", "collision_voxel_size", "collision_margin",
-                     "nms_distance", "push_min_travel", "push_max_travel", "flat_thickness"):
-            _finite_positive(name, getattr(self, name))
         if self.normal_radius < 2 * self.voxel_size:
             raise ValueError(f"normal_radius ({self.normal_radius}) must be at least twice voxel_size "
                              f"({self.voxel_size}) so that every normal has neighbours")
@@ -152,25 +133,9 @@ class AntipodalParams:
         if self.push_min_travel >= self.push_max_travel:
             raise ValueError(f"push_min_travel ({self.push_min_travel}) must be < push_max_travel "
                              f"({self.push_max_travel})")
-        for name in ("friction_cone_deg", "push_face_angle_deg"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or not 0 < value < 90:
-                raise ValueError(f"{name} must be between 0 and 90 degrees (exclusive), got {value}")
-        if not math.isfinite(self.unobserved_angle_deg) or not 0 < self.unobserved_angle_deg < 45:
-            raise ValueError(f"unobserved_angle_deg must be between 0 and 45 degrees, got {self.unobserved_angle_deg}")
-        for name in ("nms_angle_deg", "push_max_rotation_deg"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or not 0 <= value <= 180:
-                raise ValueError(f"{name} must be between 0 and 180 degrees, got {value}")
-        for name in ("max_curvature", "one_sided_weight", "one_sided_wall_fraction", "push_min_face_fraction",
-                     "push_max_lateral"):
-            _unit_interval(name, getattr(self, name))
-        weights = [self.weight_contact_depth, self.weight_centring, self.weight_points, self.weight_approach,
-                   self.weight_visible_side, self.weight_part_centre, self.weight_across]
-        if any(not math.isfinite(w) or w < 0 for w in weights):
-            raise ValueError(f"score weights must be finite and >= 0, got {weights}")
-        if sum(weights) <= 0:
-            raise ValueError("at least one score weight must be positive")
+        weights = [name for name in self.__dataclass_fields__ if name.startswith("weight_")]
+        if not any(getattr(self, name) > 0 for name in weights):
+            raise ValueError(f"{', '.join(weights)}: at least one score weight must be positive")
         _vector3("approach_direction", self.approach_direction, nonzero=True)
         if self.viewpoint is not None:
             _vector3("viewpoint", self.viewpoint, nonzero=False)

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal
+
+from partflow.params import check_fields, count, nonnegative, positive, ranged
+
+MAX_ITERATIONS = 10_000
+"""Most ICP iterations per stage."""
 
 
 @dataclass
@@ -36,7 +40,7 @@ class RegistrationParams:
     use_colour: bool = False
     """Use open3d's coloured ICP (point-to-plane geometry plus the video's colour) instead of ``method``'s geometric
     term; it helps on textured parts and does nothing on uniform ones."""
-    colour_lambda_geometric: float = 0.968
+    colour_lambda_geometric: float = ranged(0.968, lo=0, lo_open=True, hi=1)
     """Weight of the geometric term in coloured ICP (open3d's default)."""
     reference: Literal["first", "previous"] = "first"
     """'first': frame 0's part cloud is registered into every frame (no drift; the rotation guard holds the previous
@@ -45,65 +49,47 @@ class RegistrationParams:
     margin applies per frame, so a turn slower than the margin per frame is lost)."""
     predict: Literal["constant-velocity", "previous"] = "constant-velocity"
     """Initial guess of each frame: the previous frame's motion carried on, or the previous pose."""
-    voxel_m: float = 0.003
+    voxel_m: float = nonnegative(0.003)
     """Voxel size of the down-sampling before ICP (0: no down-sampling)..."""
-    max_points: int = 1500
+    max_points: int = count(1500, minimum=50)
     """...grown until a cloud keeps at most this many points (the cost of ICP grows with them; a 320 x 240 door of
     ~4000 pixels registers as accurately from 1500)."""
-    normal_radius_m: float = 0.012
+    normal_radius_m: float = positive(0.012)
     """Neighbourhood radius of open3d's normal estimation (at most ``normal_max_nn`` neighbours); raised to 3 times the
     point spacing of frame 0's cloud where that is coarser (a small part far away: Meta-World's faucet handle at 1.8 m
     is sampled every ~9 mm at 320 x 240)."""
-    normal_max_nn: int = 30
-    max_correspondence_m: float = 0.015
+    normal_max_nn: int = count(30, minimum=3, hi=1000)
+    max_correspondence_m: float = positive(0.015)
     """Largest point distance that counts as a correspondence in the fine ICP stage, in the fitness and in the RMSE;
     raised to 2.5 times the point spacing of frame 0's cloud where that is coarser."""
-    coarse_factor: float = 3.0
+    coarse_factor: float = ranged(3.0, lo=1, hi=20)
     """A coarse ICP stage with ``coarse_factor`` times the correspondence distance runs first (1: no coarse stage)."""
-    iterations: int = 30
+    iterations: int = count(30, hi=MAX_ITERATIONS)
     """ICP iterations at most per stage."""
-    fitness_threshold: float = 0.2
+    fitness_threshold: float = ranged(0.2, lo=0, hi=1, hi_open=True)
     """A frame whose registration matches less than this fraction of the source points (open3d's fitness) is lost:
     every query is invisible from that frame on."""
-    min_points: int = 20
+    min_points: int = count(20, minimum=6)
     """A frame whose part mask holds fewer valid depth pixels than this is lost (frame 0: an error)."""
     rotation_guard: bool = True
     """Compare ICP against the translation-only alignment and keep the rotation only when it pays (see the class)."""
-    rotation_margin_m: float = 0.001
+    rotation_margin_m: float = nonnegative(0.001)
     """How much ICP's rotation must lower the inlier RMSE (metres) to be kept."""
-    guard_cap_m: float = 0.005
+    guard_cap_m: float = positive(0.005)
     """Residuals are capped at this in the RMSE the guard (and the choice between ICP's starts) compares, so that the
     points no alignment explains (a newly seen face, stray mask pixels) do not drown the margin."""
-    translation_iterations: int = 10
+    translation_iterations: int = count(10, hi=MAX_ITERATIONS)
     """Iterations of the translation-only ICP per stage."""
-    mask_margin_px: int = 2
+    mask_margin_px: int = nonnegative(2, hi=256)
     """The per-frame masks are dilated by this much for the visibility check of a query that starts on the part."""
-    occlusion_tolerance_m: float = 0.01
+    occlusion_tolerance_m: float = positive(0.01)
     """A carried query is visible where the video's depth at its pixel is within this of its own depth."""
 
     def __post_init__(self) -> None:
-        for key in ("max_correspondence_m", "normal_radius_m", "occlusion_tolerance_m", "colour_lambda_geometric",
-                    "guard_cap_m"):
-            v = getattr(self, key)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{key} must be a positive number, got {v!r}")
-        if not (math.isfinite(self.voxel_m) and 0 <= self.voxel_m < self.max_correspondence_m):
-            raise ValueError(f"voxel_m must be >= 0 and below max_correspondence_m ({self.max_correspondence_m}), "
+        check_fields(self)
+        if self.voxel_m >= self.max_correspondence_m:
+            raise ValueError(f"voxel_m must be below max_correspondence_m ({self.max_correspondence_m}), "
                              f"got {self.voxel_m!r}")
-        if not (math.isfinite(self.coarse_factor) and 1 <= self.coarse_factor <= 20):
-            raise ValueError(f"coarse_factor must be in [1, 20], got {self.coarse_factor!r}")
-        if not 0 <= self.fitness_threshold < 1:
-            raise ValueError(f"fitness_threshold must be in [0, 1), got {self.fitness_threshold!r}")
-        if not (math.isfinite(self.rotation_margin_m) and self.rotation_margin_m >= 0):
-            raise ValueError(f"rotation_margin_m must be >= 0 metres, got {self.rotation_margin_m!r}")
-        if not 0 < self.colour_lambda_geometric <= 1:
-            raise ValueError(f"colour_lambda_geometric must be in (0, 1], got {self.colour_lambda_geometric!r}")
-        for key, low in (("iterations", 1), ("translation_iterations", 1), ("min_points", 6), ("normal_max_nn", 3),
-                         ("max_points", 50),
-                         ("mask_margin_px", 0)):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise ValueError(f"{key} must be an integer >= {low}, got {v!r}")
 
 
 @dataclass
@@ -113,7 +99,7 @@ class RetrievalParams:
 
     data: str = ""
     """Dataset folder recorded by ``partflow record`` (``<task>/<camera>/seed_*.h5``)."""
-    num_frames: int | None = None
+    num_frames: int | None = count(None, hi=256)
     """Future frames N of the output; the demonstration's frames are resampled to it (nearest recorded frame, no
     interpolation). Unset: the demonstration's own count."""
     composite: Literal["always", "nearer"] = "always"
@@ -125,9 +111,7 @@ class RetrievalParams:
     """Fill single-pixel holes of the splat (pixels with at least 5 of 8 covered neighbours take their mean)."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if not isinstance(self.data, str) or not self.data.strip():
             raise ValueError("data must name a dataset folder recorded by `partflow record` "
                              "(e.g. --set video_generator.data=data/demos)")
-        if self.num_frames is not None and (isinstance(self.num_frames, bool) or not isinstance(self.num_frames, int)
-                                            or not 1 <= self.num_frames <= 256):
-            raise ValueError(f"num_frames must be an integer in [1, 256] (future frames), got {self.num_frames!r}")

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from partflow.params import check_fields, count, nonnegative, seed_field
+
+MAX_FRAMES = 256
+"""Most future frames a generator is asked for (the retrieval baseline's bound too)."""
+
 
 def _check_common(checkpoint: str, num_frames: int, device: str) -> None:
     if not isinstance(checkpoint, str) or not checkpoint:
@@ -11,7 +16,8 @@ def _check_common(checkpoint: str, num_frames: int, device: str) -> None:
                          "`partflow train --out DIR` writes it), e.g. checkpoint = \"runs/vm-regression\"")
     if isinstance(num_frames, bool) or not isinstance(num_frames, int) or num_frames < 0:
         raise ValueError(f"num_frames must be 0 (the model's own) or the model's number of future frames, got {num_frames!r}")
-    if not isinstance(device, str) or not (device in ("", "auto", "cpu", "cuda") or device.startswith("cuda:")):
+    if not isinstance(device, str) or not (device in ("", "auto", "cpu", "cuda") or (device.startswith("cuda:")
+                                                                                and device[5:].isdigit())):
         raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {device!r}")
 
 
@@ -21,7 +27,7 @@ class RegressionGeneratorParams:
 
     checkpoint: str = ""
     """Folder of the trained model (``partflow train --out DIR``): ``config.json`` + ``model.safetensors``."""
-    num_frames: int = 0
+    num_frames: int = nonnegative(0, hi=MAX_FRAMES)
     """Future frames N; 0 takes the model's (``frames`` in its config); any other value must equal it."""
     device: str = "auto"
     """auto (CUDA when available, else CPU), cpu, cuda or cuda:N."""
@@ -40,6 +46,7 @@ class RegressionGeneratorParams:
     other models."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         _check_common(self.checkpoint, self.num_frames, self.device)
         if not isinstance(self.reference_data, str):
             raise ValueError(f"reference_data must be a folder path (a string), got {self.reference_data!r}")
@@ -55,21 +62,18 @@ class DiffusionGeneratorParams:
 
     checkpoint: str = ""
     """Folder of the trained model (``partflow train --out DIR``): ``config.json`` + ``model.safetensors``."""
-    num_frames: int = 0
+    num_frames: int = nonnegative(0, hi=MAX_FRAMES)
     """Future frames N; 0 takes the model's (``frames`` in its config); any other value must equal it."""
-    ddim_steps: int = 10
+    ddim_steps: int = count(10, hi=10_000)
     """DDIM sampling steps (1 .. the model's train_timesteps)."""
-    seed: int = 0
+    seed: int = seed_field()
     """Seed of the sampling noise (the same observation and seed give the same video)."""
     device: str = "auto"
     """auto (CUDA when available, else CPU), cpu, cuda or cuda:N."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         _check_common(self.checkpoint, self.num_frames, self.device)
-        if isinstance(self.ddim_steps, bool) or not isinstance(self.ddim_steps, int) or self.ddim_steps < 1:
-            raise ValueError(f"ddim_steps must be a positive integer, got {self.ddim_steps!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
 
 
 @dataclass
@@ -81,12 +85,13 @@ class GoalRetrievalGeneratorParams:
     """Folder of the trained goal model: ``config.json`` + ``model.safetensors``."""
     data: str = ""
     """Folder of recorded demonstrations (``partflow record``) the demo is retrieved from."""
-    num_frames: int = 0
+    num_frames: int = nonnegative(0, hi=MAX_FRAMES)
     """Future frames; 0 takes the demo's own."""
     device: str = "auto"
     """auto (CUDA when available, else CPU), cpu, cuda or cuda:N."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if not isinstance(self.checkpoint, str) or not self.checkpoint:
             raise ValueError("checkpoint must name a trained goal-model folder (`partflow train-goal --out DIR`), "
                              "e.g. checkpoint = \"checkpoints/metaworld-goal\"")
