@@ -29,8 +29,9 @@ class Executor(ABC):
     @abstractmethod
     def run(self, todo: Sequence[EpisodeKey], max_replans: int) -> Iterator[dict[str, Any]]: ...
 
+    @abstractmethod
     def close(self) -> None:
-        """Release workers and scenes; episodes not yet started are cancelled."""
+        """Release workers and scenes; episodes not yet started are cancelled (idempotent)."""
 
     def __enter__(self) -> Executor:
         return self

@@ -15,11 +15,12 @@ import numpy as np
 from scipy.ndimage import binary_erosion
 from scipy.spatial.transform import Rotation
 
-from partflow.errors import InputError, PartLeftFrameError, PlanningError, UnreachableError
+from partflow.errors import InputError, PartLeftFrameError, PlanningError, PluginError, UnreachableError
 from partflow.geometry.camera import depth_edges, depth_to_points
 from partflow.geometry.rigid import RigidFitOptions, fit_rigid, rotation_angle_deg
 from partflow.geometry.scene_flow import LiftOptions, lift_tracks
 from partflow.geometry.trajectory import accumulate, apply_motion, carry_point
+from partflow.guard import running
 from partflow.interfaces import Embodiment, GraspDetector, Segmenter, Tracker, VideoGenerator
 from partflow.params import check_fields, count, fraction, nonnegative, positive, ranged, seed_field
 from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidFit, Tracks
@@ -172,19 +173,22 @@ class Planner:
         notes: list[str] = []
 
         with _timed(timings, "segment"):
-            mask = self.segmenter.segment(observation, task)
+            with running(self.segmenter):
+                mask = self.segmenter.segment(observation, task)
             if mask.mask.shape != observation.shape:
                 raise InputError(f"segmenter returned a {mask.mask.shape} mask for a {observation.shape} image")
         with _timed(timings, "generate"):
-            video = self.video_generator.generate(observation, task, mask)
+            with running(self.video_generator):
+                video = self.video_generator.generate(observation, task, mask)
             if video.rgb.shape[1:3] != observation.shape:
                 raise InputError(f"video generator returned {video.rgb.shape[1:3]} frames for a {observation.shape} image")
         with _timed(timings, "track"):
             queries = sample_queries(mask.tracked, video.depth[0], opts.num_queries, opts.query_edge_margin_px,
                                      opts.edge_threshold_m, opts.seed)
-            tracks = self.tracker.track(video, queries, mask)
+            with running(self.tracker):
+                tracks = self.tracker.track(video, queries, mask)
             if tracks.num_frames != video.num_frames or tracks.num_points != len(queries):
-                raise PlanningError(f"tracker returned {tracks.num_frames}x{tracks.num_points} tracks for "
+                raise PluginError(f"{self.tracker.label} returned {tracks.num_frames}x{tracks.num_points} tracks for "
                                     f"{video.num_frames} frames x {len(queries)} queries")
         with _timed(timings, "lift"):
             flow = lift_tracks(tracks, video, LiftOptions(opts.drop_depth_edges, opts.edge_threshold_m))
@@ -343,7 +347,8 @@ class Planner:
                 pre = trajectory[0].copy()
                 pre[:3, 3] -= standoff * pre[:3, 2]
                 try:
-                    previous = self.embodiment.solve_ik(pre @ offset_inv)
+                    with running(self.embodiment):
+                        previous = self.embodiment.solve_ik(pre @ offset_inv)
                     chosen = standoff
                     break
                 except UnreachableError as exc:
@@ -352,7 +357,8 @@ class Planner:
                 return [None] * len(trajectory), [(0, error)], 0.0
         for n, pose in enumerate(trajectory):
             try:
-                previous = self.embodiment.solve_ik(pose @ offset_inv, previous)
+                with running(self.embodiment):
+                    previous = self.embodiment.solve_ik(pose @ offset_inv, previous)
                 joints.append(previous)
             except UnreachableError as exc:
                 # the first unreachable waypoint rules the candidate out: the rest are not solved (IK restarts on
@@ -386,8 +392,10 @@ class Planner:
         if "body_points" in accepts and mask.track_mask is not None and (mask.track_mask & ~mask.mask).any():
             extra["body_points"] = depth_to_points(observation.depth, observation.intrinsics,
                                                    observation.world_from_camera, mask.tracked)
-        grasps = self.grasp_detector.detect(part_points, scene_points, self.embodiment.gripper_model(), part_poses,
-                                            viewpoint=observation.world_from_camera[:3, 3], **extra)
+        gripper = self.embodiment.gripper_model()
+        with running(self.grasp_detector):
+            grasps = self.grasp_detector.detect(part_points, scene_points, gripper, part_poses,
+                                                viewpoint=observation.world_from_camera[:3, 3], **extra)
         if not grasps:
             raise PlanningError("the grasp detector returned no grasp")
         return grasps
