@@ -82,6 +82,11 @@ def is_planning_outcome(exc: BaseException) -> bool:
     return isinstance(exc, PlanningError)
 
 
+class SceneClosedError(PartflowError, RuntimeError):
+    """A simulator scene was used after :meth:`~partflow.interfaces.Scene.close`: a fault of the caller, not a planning
+    outcome. Make a new scene with the suite's ``make_scene`` (or keep it open until its last use)."""
+
+
 class BackendConflictError(UnknownBackendError):
     """Several distributions registered the same backend name of a role: the bare name picks none of them.
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 import numpy as np
 
@@ -182,9 +182,24 @@ class Scene(ABC):
     @abstractmethod
     def success(self) -> bool: ...
 
+    @property
+    def all_cameras(self) -> tuple[str, ...]:
+        """Every camera this scene can render: :attr:`cameras` (the defaults a benchmark runs) and any others a caller
+        may name explicitly (``partflow eval --cameras``). Default: :attr:`cameras`."""
+        return self.cameras
+
     def close(self) -> None:
-        """Release renderers and simulator resources (nothing to release by default)."""
+        """Release renderers and simulator resources (nothing to release by default).
+
+        Idempotent; a scene that holds resources raises :class:`~partflow.errors.SceneClosedError` when it is used
+        after it was closed."""
         return None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def oracle_future(self, camera: str, num_frames: int, **options: Any) -> RGBDVideo:
         """Ground-truth robot-less future rendered by the simulator, with ``part_poses`` filled (oracle generators)."""
@@ -201,4 +216,15 @@ class Suite(Backend):
     def tasks(self) -> tuple[str, ...]: ...
 
     @abstractmethod
-    def make_scene(self, task: str) -> Scene: ...
+    def make_scene(self, task: str) -> Scene:
+        """A scene of ``task``; close it (``with suite.make_scene(task) as scene:``) when done with it."""
+
+    def close(self) -> None:
+        """Release what the suite itself holds (nothing by default; scenes are closed by whoever made them)."""
+        return None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
