@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, by anything
 
@@ -18,9 +19,17 @@ from partflow_metaworld.suite import VISUAL_GROUPS, MetaWorldScene, MetaWorldSui
 from partflow_metaworld.tasks import TASKS  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
-from partflow.errors import ConfigError, InputError, PlanningError  # noqa: E402
+from partflow.errors import (  # noqa: E402
+    ConfigError,
+    InputError,
+    PlanningError,
+    SceneClosedError,
+    is_planning_outcome,
+)
 from partflow.plugins import load_plugins  # noqa: E402
 
+REPO = Path(__file__).resolve().parents[1]
+ORACLE_CONFIG = REPO / "examples" / "metaworld-oracle.toml"
 PAPER_TASKS = ("door-open", "door-close", "basketball", "shelf-place", "button-press", "button-press-topdown",
                "faucet-close", "faucet-open", "handle-press", "hammer", "assembly")
 
@@ -69,10 +78,17 @@ def test_plugin_module_is_cheap_and_registers_the_suite() -> None:
 
 def test_params_are_validated() -> None:
     assert MetaWorldParams().width == 320 and MetaWorldParams().height == 240 and MetaWorldParams().max_steps == 500
-    for bad in ({"width": 0}, {"height": -3}, {"max_steps": 501}, {"max_steps": 0}, {"cameras": ("nope",)},
-                {"cameras": ()}, {"max_depth": 0.0}, {"motion_threshold_m": -1.0}):
-        with pytest.raises(ValueError):
+    for bad in ({"width": 0}, {"width": 15}, {"height": -3}, {"height": 4097}, {"width": 320.0}, {"max_steps": 501},
+                {"max_steps": 0}, {"cameras": ("nope",)}, {"cameras": ()}, {"cameras": "corner"},
+                {"cameras": ("corner", "corner")}, {"max_depth": 0.0}, {"max_depth": float("inf")},
+                {"max_depth": float("nan")}, {"mocap_box": "room"}, {"motion_threshold_m": -1.0},
+                {"motion_threshold_m": float("nan")}, {"motion_threshold_deg": 720.0}):
+        key = next(iter(bad))
+        with pytest.raises(ValueError, match=key):
             MetaWorldParams(**bad)
+    with pytest.raises(ConfigError, match="corner, corner2, corner3|'corner', 'corner2', 'corner3', 'corner4'"):
+        MetaWorldParams(cameras=("corner", "topview"))  # an unknown camera is a ConfigError listing the known ones
+    assert MetaWorldParams(width=16, height=16, cameras=("corner4",)).cameras == ("corner4",)
     spec = load_plugins().registry.get("suite", "metaworld")
     with pytest.raises(ConfigError, match="cameras"):
         spec.build({"cameras": ["topview"]})
@@ -222,7 +238,7 @@ def test_step_mocap_counts_steps_and_stops_at_the_cap() -> None:
         assert scene.steps_taken == 0
     finally:
         scene.close()
-    with pytest.raises(PlanningError, match="closed"):
+    with pytest.raises(SceneClosedError, match="closed"):
         scene.observe("corner")
 
 
@@ -317,3 +333,105 @@ def test_above_table_mocap_box_keeps_only_the_floor() -> None:
         np.testing.assert_allclose(scene.data.mocap_pos[0], [target[0], target[1], task_low[2]])
     finally:
         scene.close()
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# cameras: all four corners, the paper's three by default
+
+
+def test_corner4_is_observed_upright_without_being_configured(suite: MetaWorldSuite) -> None:
+    with suite.make_scene("door-open") as scene:
+        assert scene.cameras == ("corner", "corner2", "corner3")  # the protocol's defaults
+        assert scene.all_cameras == ("corner", "corner2", "corner3", "corner4")
+        model = scene.model
+        table = [g for g in range(model.ngeom) if model.geom_bodyid[g] == model.body("tablelink").id
+                 and model.geom_group[g] in VISUAL_GROUPS]
+        obs = scene.observe("corner4")
+        assert obs.camera == "corner4" and obs.rgb.shape == (240, 320, 3)
+        base = np.array([[0.0, 0.7, 0.0], [0.1, 0.6, 0.0]])
+        rows_low, rows_high = _project(obs, base)[:, 1], _project(obs, base + [0.0, 0.0, 0.3])[:, 1]
+        assert np.all(rows_high < rows_low - 5), "corner4: world up does not point up in the image"
+        table_rows = np.nonzero(np.isin(obs.segmentation, table))[0]
+        assert table_rows.mean() > obs.rgb.shape[0] / 2, "corner4: the table should fill the lower half, as in corner"
+        assert table_rows.mean() > np.nonzero(scene.tracked_mask(obs.segmentation))[0].mean()
+        assert scene.part_mask(obs.segmentation).sum() >= 20
+        video = scene.oracle_future("corner4", 2, horizon=5, stop_at_success=False)
+        np.testing.assert_array_equal(video.rgb[0], obs.rgb)
+
+
+def test_a_config_with_corner4_resolves_and_eval_accepts_it() -> None:
+    from partflow.config import load_config_file, resolve_config
+    from partflow.evaluation import _episode_axes
+    from partflow.session import build_backends
+
+    registry = load_plugins().registry
+    raw = load_config_file(ORACLE_CONFIG)
+    config = resolve_config(raw, registry, ["suite.cameras=[\"corner\", \"corner4\"]"])
+    suite = config.build(registry, "suite")
+    assert suite.params.cameras == ("corner", "corner4")
+    with suite.make_scene("faucet-open") as scene:
+        assert scene.cameras == ("corner", "corner4")
+        assert scene.observe("corner4").camera == "corner4"
+    with pytest.raises(ConfigError, match="topview"):
+        resolve_config(raw, registry, ["suite.cameras=[\"corner\", \"topview\"]"])
+    # partflow eval --cameras corner4 with the default (paper's) cameras configured
+    backends = build_backends(resolve_config(raw, registry), registry)
+    assert _episode_axes(backends, ["faucet-open"], None) == (["faucet-open"], ["corner", "corner2", "corner3"])
+    assert _episode_axes(backends, ["faucet-open"], ["corner4"]) == (["faucet-open"], ["corner4"])
+    with pytest.raises(ConfigError, match="corner4"):  # the error lists every camera the suite renders
+        _episode_axes(backends, ["faucet-open"], ["topview"])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# life cycle: explicit close, no finaliser
+
+
+def test_close_is_idempotent_and_a_closed_scene_refuses_use(suite: MetaWorldSuite) -> None:
+    assert "__del__" not in vars(MetaWorldScene) and "__del__" not in vars(MetaWorldSuite)
+    with suite.make_scene("button-press") as scene:
+        scene.observe("corner")
+        renderer, env = scene._renderer, scene.env
+    assert renderer._gl_context is None and renderer._mjr_context is None, "the GL context was not freed"
+    scene.close()  # again: a no-op
+    scene.close()
+    assert "closed" in repr(scene)
+    for use in (lambda: scene.observe("corner"), lambda: scene.reset(0), lambda: scene.model, lambda: scene.data,
+                lambda: scene.env, lambda: scene.success(), lambda: scene.step_mocap(np.zeros(3)),
+                lambda: scene.oracle_future("corner", 2), lambda: scene.steps_taken, lambda: scene.render_rgb("corner")):
+        with pytest.raises(SceneClosedError, match="closed") as info:
+            use()
+        assert not is_planning_outcome(info.value), "using a closed scene is a fault, not a planning outcome"
+    assert scene._env is None and scene._scratch is None and env is not None
+
+
+def _rss_mb() -> float:
+    """Current resident set size (not the peak) of this process in MiB."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def test_closing_a_scene_releases_its_memory(suite: MetaWorldSuite) -> None:
+    """Six tasks in one process, each scene observed once and closed; the closed scenes stay referenced (as a harness
+    that keeps them in a dict would), so only close() itself can release what they hold."""
+    closed = []
+    rss = []
+    for task in PAPER_TASKS[:6]:
+        scene = suite.make_scene(task)
+        scene.observe("corner")
+        scene.close()
+        closed.append(scene)
+        rss.append(_rss_mb())
+    growth = rss[5] - rss[1]
+    # each scene left open keeps ~25-30 MiB here (+100 MiB over four tasks before close() dropped the simulator)
+    assert growth <= 60.0, f"RSS grew {growth:.0f} MiB from task 2 to task 6: {[round(r) for r in rss]}"
+
+
+def test_run_command_prints_no_traceback(tmp_path) -> None:
+    """`partflow run` on Meta-World (the README's command) exits 0 with no traceback and no ignored exception."""
+    exe = os.path.join(os.path.dirname(sys.executable), "partflow")
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    out = subprocess.run([exe, "run", "--config", str(ORACLE_CONFIG), "--set", "run.task=faucet-open",
+                          "--out", str(tmp_path / "run")], capture_output=True, text=True, env=env, timeout=600, cwd=REPO)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "Traceback" not in out.stderr and "Exception ignored" not in out.stderr, out.stderr[-3000:]
+    assert (tmp_path / "run" / "episode.json").is_file()

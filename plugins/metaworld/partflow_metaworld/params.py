@@ -2,15 +2,27 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+from partflow.errors import ConfigError
+
 CAMERAS: tuple[str, ...] = ("corner", "corner2", "corner3", "corner4")
-"""Meta-World's fixed scene cameras that the suite can render (all four are stored upside down in the model)."""
+"""Meta-World's fixed scene cameras that the suite renders, every one upright (all four are stored upside down in the
+model); a scene observes from any of them, whichever ``cameras`` names as its defaults."""
+
+DEFAULT_CAMERAS: tuple[str, ...] = ("corner", "corner2", "corner3")
+"""The paper's protocol cameras."""
 
 MAX_PATH_LENGTH = 500
 """Meta-World's episode horizon: ``env.step`` refuses to run past it."""
 
+MIN_IMAGE_SIZE = 16
 MAX_IMAGE_SIZE = 4096
+MAX_DEPTH_M = 100.0
+"""Upper bound of ``max_depth``: the whole Meta-World scene is within a few metres of every camera."""
+MAX_MOTION_THRESHOLD_M = 0.5
+MAX_MOTION_THRESHOLD_DEG = 90.0
 
 MOCAP_BOXES = ("task", "above-table")
 
@@ -25,8 +37,10 @@ class MetaWorldParams:
     """Image height in pixels."""
     max_steps: int = 500
     """Episode cap in env steps (Meta-World's own horizon is 500, which is also the upper bound)."""
-    cameras: tuple[str, ...] = ("corner", "corner2", "corner3")
-    """Cameras a scene offers, first one is the default; any of corner, corner2, corner3, corner4."""
+    cameras: tuple[str, ...] = DEFAULT_CAMERAS
+    """The scene's default cameras (what ``partflow eval`` runs unless ``--cameras`` says otherwise), the first one is
+    the default of ``partflow plan``/``run``; any of corner, corner2, corner3, corner4. Every one of the four can be
+    observed, whichever are listed here."""
     max_depth: float = 10.0
     """Depth beyond this many metres (and background without a geom) is reported as 0 (no measurement)."""
     mocap_box: str = "above-table"
@@ -44,25 +58,35 @@ class MetaWorldParams:
     def __post_init__(self) -> None:
         for key in ("width", "height"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_IMAGE_SIZE:
-                raise ValueError(f"{key} must be an integer number of pixels in 1..{MAX_IMAGE_SIZE}, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, int) or not MIN_IMAGE_SIZE <= v <= MAX_IMAGE_SIZE:
+                raise ValueError(f"{key} must be an integer number of pixels in {MIN_IMAGE_SIZE}..{MAX_IMAGE_SIZE}, "
+                                 f"got {v!r}")
         if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or \
                 not 1 <= self.max_steps <= MAX_PATH_LENGTH:
             raise ValueError(f"max_steps must be an integer in 1..{MAX_PATH_LENGTH} (Meta-World's horizon), "
                              f"got {self.max_steps!r}")
+        if isinstance(self.cameras, str):  # a bare name would be read letter by letter
+            raise ValueError(f"cameras must be a list of camera names, e.g. [{self.cameras!r}], got {self.cameras!r}")
         self.cameras = tuple(self.cameras)
         if not self.cameras:
             raise ValueError(f"cameras must name at least one camera of {list(CAMERAS)}")
         unknown = [c for c in self.cameras if c not in CAMERAS]
         if unknown:
-            raise ValueError(f"unknown camera(s) {unknown}; Meta-World cameras this suite renders: {list(CAMERAS)}")
+            raise ConfigError(f"cameras: unknown camera(s) {unknown}; the Meta-World cameras this suite renders are "
+                              f"{list(CAMERAS)}")
         if len(set(self.cameras)) != len(self.cameras):
             raise ValueError(f"cameras must not repeat a name, got {list(self.cameras)}")
-        if not (self.max_depth > 0 and self.max_depth < float("inf")):
-            raise ValueError(f"max_depth must be a positive finite number of metres, got {self.max_depth!r}")
+        _check_range("max_depth", self.max_depth, 0.0, MAX_DEPTH_M, "metres", low_open=True)
         if self.mocap_box not in MOCAP_BOXES:
             raise ValueError(f"mocap_box must be one of {list(MOCAP_BOXES)}, got {self.mocap_box!r}")
-        if not self.motion_threshold_m >= 0:
-            raise ValueError(f"motion_threshold_m must be >= 0 metres, got {self.motion_threshold_m!r}")
-        if not self.motion_threshold_deg >= 0:
-            raise ValueError(f"motion_threshold_deg must be >= 0 degrees, got {self.motion_threshold_deg!r}")
+        _check_range("motion_threshold_m", self.motion_threshold_m, 0.0, MAX_MOTION_THRESHOLD_M, "metres")
+        _check_range("motion_threshold_deg", self.motion_threshold_deg, 0.0, MAX_MOTION_THRESHOLD_DEG, "degrees")
+
+
+def _check_range(key: str, value: object, low: float, high: float, unit: str, *, low_open: bool = False) -> None:
+    """A finite number in [low, high] (or (low, high] with ``low_open``), else a ValueError naming ``key``."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and \
+        (low < value if low_open else low <= value) and value <= high
+    if not ok:
+        bounds = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+        raise ValueError(f"{key} must be a number in {bounds} {unit}, got {value!r}")

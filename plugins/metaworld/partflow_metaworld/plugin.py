@@ -17,5 +17,5 @@ def partflow_register_backends(registry: BackendRegistry) -> None:
     registry.add(
         "suite", "metaworld", "partflow_metaworld.suite:MetaWorldSuite", params=MetaWorldParams,
         description="Meta-World v3 (MuJoCo 3.3.0): the paper's 11 tasks with a seeded reset, upright robot-less RGBD "
-                    "from corner/corner2/corner3, ground-truth part masks, Meta-World's success flag, mocap SE(3) "
-                    "stepping for embodiments, and an oracle future from the scripted expert.")
+                    "from corner/corner2/corner3 (and corner4 when named), ground-truth part masks, Meta-World's "
+                    "success flag, mocap SE(3) stepping for embodiments, and an oracle future from the scripted expert.")

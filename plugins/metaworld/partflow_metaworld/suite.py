@@ -2,9 +2,10 @@
 
 Conventions (see also :mod:`partflow.types`):
 
-* Images are rendered upright: the corner cameras of Meta-World are stored upside down, so the scene rotates each of
-  its cameras 180 degrees about its own optical axis in the model (intrinsics and extrinsics stay consistent; a plain
-  image flip would mirror the scene instead).
+* Images are rendered upright: the corner cameras of Meta-World (corner, corner2, corner3, corner4) are stored upside
+  down, so the scene rotates each of them 180 degrees about its own optical axis in the model (intrinsics and
+  extrinsics stay consistent; a plain image flip would mirror the scene instead). Every one of them can be observed;
+  :attr:`MetaWorldScene.cameras` are the configured defaults (``cameras``, the paper's three unless set).
 * Perception is robot-less: the Sawyer (the body subtree of ``base``) and the mocap marker are moved to geom group
   :data:`HIDDEN_GROUP`, which the perception renders do not draw, so they are absent from RGB, depth and segmentation;
   sites (goal markers) are not drawn either. Physics does not read geom groups, so it is unchanged.
@@ -34,10 +35,10 @@ import numpy as np  # noqa: E402
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS  # noqa: E402
 from metaworld.policies import ENV_POLICY_MAP  # noqa: E402
 
-from partflow.errors import ConfigError, InputError, PlanningError, PluginError  # noqa: E402
+from partflow.errors import ConfigError, InputError, PlanningError, PluginError, SceneClosedError  # noqa: E402
 from partflow.interfaces import Scene, Suite  # noqa: E402
 from partflow.types import CameraIntrinsics, Observation, RGBDVideo  # noqa: E402
-from partflow_metaworld.params import MetaWorldParams  # noqa: E402
+from partflow_metaworld.params import CAMERAS, MetaWorldParams  # noqa: E402
 from partflow_metaworld.tasks import TASKS, TaskSpec  # noqa: E402
 
 HIDDEN_GROUP = 5
@@ -66,6 +67,16 @@ def _close_live_scenes() -> None:
     for scene in list(_LIVE_SCENES):
         with contextlib.suppress(Exception):  # best effort at interpreter exit
             scene.close()
+
+
+def _free_renderer(renderer: mujoco.Renderer) -> None:
+    """Free a renderer's GL and MuJoCo render contexts now."""
+    try:
+        renderer.close()
+    finally:
+        # never let mujoco.Renderer.__del__ retry a failed free later: it would print EGL errors at interpreter exit
+        renderer._gl_context = None
+        renderer._mjr_context = None
 
 
 def _register_atexit() -> None:
@@ -162,7 +173,7 @@ class MetaWorldScene(Scene):
                                      dtype=np.int32)
         model.geom_group[self._robot_geoms] = HIDDEN_GROUP
         self._cam_ids: dict[str, int] = {}
-        for name in params.cameras:
+        for name in CAMERAS:  # all of them, so that any can be named (eval --cameras corner4), not only the defaults
             cid = model.camera(name).id
             model.cam_quat[cid] = _quat_mul(model.cam_quat[cid], _ROT_Z_180)
             self._cam_ids[name] = cid
@@ -231,17 +242,18 @@ class MetaWorldScene(Scene):
     @property
     def env(self) -> Any:
         """The raw Meta-World env (``SawyerXYZEnv``; no gym wrappers)."""
+        self._check_open()
         return self._env
 
     @property
     def model(self) -> mujoco.MjModel:
         """The MuJoCo model (robot geoms are in group :data:`HIDDEN_GROUP`, cameras rotated upright)."""
-        return self._env.model
+        return self.env.model
 
     @property
     def data(self) -> mujoco.MjData:
         """The live MuJoCo data of the episode."""
-        return self._env.data
+        return self.env.data
 
     @property
     def seed(self) -> int | None:
@@ -250,13 +262,18 @@ class MetaWorldScene(Scene):
 
     @property
     def cameras(self) -> tuple[str, ...]:
-        """Camera names this scene renders (the first is the default)."""
+        """The default cameras (the suite's ``cameras``, the first is the default one): what a benchmark runs."""
+        return tuple(self.params.cameras)
+
+    @property
+    def all_cameras(self) -> tuple[str, ...]:
+        """Every camera this scene renders, upright: corner, corner2, corner3 and corner4."""
         return tuple(self._cam_ids)
 
     @property
     def steps_taken(self) -> int:
         """Env steps taken in this episode (Meta-World's ``curr_path_length``)."""
-        return int(self._env.curr_path_length)
+        return int(self.env.curr_path_length)
 
     @property
     def max_steps(self) -> int:
@@ -276,19 +293,19 @@ class MetaWorldScene(Scene):
     @property
     def dt(self) -> float:
         """Simulated seconds per env step (``timestep * frame_skip``)."""
-        return float(self._env.dt)
+        return float(self.env.dt)
 
     @property
     def frame_skip(self) -> int:
         """Physics substeps per env step."""
-        return int(self._env.frame_skip)
+        return int(self.env.frame_skip)
 
     @property
     def mocap_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The (low, high) box of hand (mocap) positions :meth:`step_mocap` clips to: the task's own box, or only its
         floor (``mocap_box``; unbounded sides are +-inf)."""
-        low = np.array(self._env.mocap_low, dtype=np.float64)
-        high = np.array(self._env.mocap_high, dtype=np.float64)
+        low = np.array(self.env.mocap_low, dtype=np.float64)
+        high = np.array(self.env.mocap_high, dtype=np.float64)
         if self.params.mocap_box == "above-table":
             low[:2], high[:] = -np.inf, np.inf
         return low, high
@@ -341,7 +358,7 @@ class MetaWorldScene(Scene):
 
     def tcp_center(self) -> np.ndarray:
         """Meta-World's tool centre point: the midpoint of the two fingertip sites (3,)."""
-        return np.array(self._env.tcp_center, dtype=np.float64)
+        return np.array(self.env.tcp_center, dtype=np.float64)
 
     # ------------------------------------------------------------------------------------------------------------------
     # episode
@@ -362,7 +379,7 @@ class MetaWorldScene(Scene):
 
     def success(self) -> bool:
         """Meta-World's own success flag (``evaluate_state(...)["success"]``) for the current state."""
-        env = self._env
+        env = self.env
         if env._did_see_sim_exception:
             return False
         snapshot = self._snapshot_env()
@@ -556,28 +573,31 @@ class MetaWorldScene(Scene):
     # life cycle
 
     def close(self) -> None:
-        """Free the renderer's GL context and the env. Idempotent."""
-        if getattr(self, "_closed", True):
+        """Release what the scene holds: the renderer's GL and MuJoCo render contexts, the env (``env.close()``), its
+        MuJoCo model and data, the replay data and the step callbacks. Idempotent; using the scene afterwards raises
+        :class:`~partflow.errors.SceneClosedError`."""
+        if self._closed:
             return
         self._closed = True
+        _LIVE_SCENES.discard(self)
         renderer, self._renderer = self._renderer, None
-        if renderer is not None:
-            renderer.close()
-        env = getattr(self, "_env", None)
-        if env is not None:
-            env.close()
-
-    def __enter__(self) -> MetaWorldScene:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):  # never raise from a finaliser (interpreter shutdown)
-            self.close()
+        env, self._env = self._env, None
+        # drop every reference to the simulator, so that memory is freed even while a caller still holds the scene
+        self._scratch = None
+        self._option = None
+        self.step_callbacks = []
+        self.last_info = {}
+        self.last_oracle_info = {}
+        try:
+            if renderer is not None:
+                _free_renderer(renderer)
+        finally:
+            if env is not None:
+                env.close()
 
     def __repr__(self) -> str:
+        if self._closed:
+            return f"MetaWorldScene({self.spec.name!r}, closed)"
         return f"MetaWorldScene({self.spec.name!r}, seed={self._seed}, steps={self.steps_taken}/{self.max_steps})"
 
     # ------------------------------------------------------------------------------------------------------------------
@@ -585,13 +605,15 @@ class MetaWorldScene(Scene):
 
     def _check_open(self) -> None:
         if self._closed:
-            raise PlanningError(f"the {self.spec.name} scene is closed")
+            raise SceneClosedError(f"the {self.spec.name} Meta-World scene was closed; make a new one with "
+                                   "make_scene() to keep using it")
 
     def _camera_id(self, camera: str) -> int:
         try:
             return self._cam_ids[camera]
         except (KeyError, TypeError):
-            raise InputError(f"unknown camera {camera!r}; this scene renders {', '.join(self._cam_ids)}") from None
+            raise InputError(f"unknown camera {camera!r}; Meta-World scenes render {', '.join(self._cam_ids)}") \
+                from None
 
     def _has_ancestor(self, body: int, ancestor: int, *, rigid_only: bool = False) -> bool:
         """True if ``body`` is ``ancestor`` or below it (through jointless bodies only, if ``rigid_only``)."""
