@@ -5,11 +5,12 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from partflow.errors import ConfigError, PlanningError
+from partflow.errors import ConfigError, InputError, SceneClosedError, is_planning_outcome
 from partflow.plugins import load_plugins
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -31,6 +32,7 @@ from partflow_testscene.scene import TestScene  # noqa: E402
 from partflow_testscene.suite import TestSceneSuite  # noqa: E402
 
 CAMERAS = ("front", "side")
+REPO = Path(__file__).resolve().parents[1]
 
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -136,9 +138,12 @@ def test_registry_builds_the_suite():
         spec.build({"frames": 3})
 
 
-@pytest.mark.parametrize("bad", [{"num_frames": 0}, {"width": 8}, {"height": 10_000}, {"noise_depth_m": -0.01},
-                                 {"noise_depth_m": float("nan")}, {"fovy_deg": 0.0}, {"jitter_pos_m": 0.5},
-                                 {"seed": -1}])
+@pytest.mark.parametrize("bad", [{"num_frames": 0}, {"num_frames": 1001}, {"num_frames": 2.0}, {"width": 8},
+                                 {"width": 15}, {"width": 64.0}, {"height": 10_000}, {"height": True},
+                                 {"noise_depth_m": -0.01}, {"noise_depth_m": float("nan")}, {"noise_depth_m": "0"},
+                                 {"fovy_deg": 0.0}, {"fovy_deg": float("inf")}, {"fovy_deg": "45"},
+                                 {"jitter_pos_m": 0.5}, {"jitter_yaw_deg": -1.0}, {"jitter_yaw_deg": 90.0},
+                                 {"seed": -1}, {"seed": 2**40}, {"seed": True}])
 def test_params_are_validated(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         TestSceneParams(**bad)
@@ -284,8 +289,9 @@ def test_success(task):
         near[:3, 3] += [0.005, 0.0, 0.0]
         scene.set_part_pose(near)
         assert scene.success() and scene.progress is None
-        with pytest.raises(PlanningError, match="set_part_pose"):
+        with pytest.raises(InputError, match="set_part_pose") as info:  # the caller's misuse, not an outcome
             scene.oracle_future("front")
+        assert not is_planning_outcome(info.value)
         near[:3, 3] += [0.01, 0.0, 0.0]
         scene.set_part_pose(near)
         assert not scene.success()
@@ -388,10 +394,42 @@ def test_lucas_kanade_tracks_the_part_texture(futures, scenes, task):
     assert np.median(error) < 2.0
 
 
-def test_close_is_idempotent_and_rendering_resumes():
+def test_close_is_idempotent_and_a_closed_scene_refuses_use():
+    assert "__del__" not in vars(TestScene) and "__del__" not in vars(TestSceneSuite)
     scene = TestScene("slide")
-    first = scene.observe("front").rgb
+    scene.observe("front")
+    renderer = scene._renderer
     scene.close()
     scene.close()
-    assert np.array_equal(scene.observe("front").rgb, first)
-    scene.close()
+    assert renderer._gl_context is None and renderer._mjr_context is None, "the GL context was not freed"
+    assert scene._renderer is None and scene._model is None and scene._data is None
+    for use in (lambda: scene.observe("front"), lambda: scene.oracle_future("front"), lambda: scene.reset(1),
+                lambda: scene.set_progress(0.5), lambda: scene.success(), lambda: scene.model, lambda: scene.data,
+                lambda: scene.world_from_camera("front"), lambda: scene.intrinsics("front")):
+        with pytest.raises(SceneClosedError, match="closed") as info:
+            use()
+        assert not is_planning_outcome(info.value), "using a closed scene is a fault, not a planning outcome"
+    assert scene._renderer is None, "a closed scene must not make a renderer again"
+
+
+def test_scenes_and_suites_are_context_managers():
+    with TestSceneSuite(TestSceneParams(width=64, height=48)) as suite:
+        with suite.make_scene("hinge") as scene:
+            assert scene.observe("front").rgb.shape == (48, 64, 3)
+        with pytest.raises(SceneClosedError):
+            scene.observe("front")
+        other = suite.make_scene("lift")
+        other.observe("side")
+    with pytest.raises(SceneClosedError):  # the suite closed the scene it made
+        other.observe("side")
+
+
+def test_plan_command_prints_no_traceback(tmp_path):
+    """`partflow plan` on the test scene exits 0 with no traceback and no ignored exception at exit."""
+    exe = os.path.join(os.path.dirname(sys.executable), "partflow")
+    out = subprocess.run([exe, "plan", "--config", str(REPO / "examples" / "testscene.toml"), "--out",
+                          str(tmp_path / "plan")], capture_output=True, text=True, timeout=300, cwd=REPO,
+                         env={**os.environ, "MUJOCO_GL": "egl"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "Traceback" not in out.stderr and "Exception ignored" not in out.stderr, out.stderr[-3000:]
+    assert (tmp_path / "plan" / "plan.json").is_file()

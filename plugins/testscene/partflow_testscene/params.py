@@ -5,8 +5,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+MIN_IMAGE_SIDE = 16
 MAX_IMAGE_SIDE = 4096
-"""Largest image side accepted (the offscreen framebuffer is sized to the image)."""
+"""Image sides accepted (the offscreen framebuffer is sized to the image)."""
+MAX_FRAMES = 1000
+"""Most future frames an oracle future renders (each is a full RGB-D render)."""
+MAX_SEED = 2**32 - 1
 
 
 @dataclass
@@ -32,20 +36,25 @@ class TestSceneParams:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.num_frames, int) or isinstance(self.num_frames, bool) or self.num_frames < 1:
-            raise ValueError(f"num_frames must be an integer >= 1 (future frames), got {self.num_frames!r}")
+        _check_int("num_frames", self.num_frames, 1, MAX_FRAMES, "future frames")
         for key in ("width", "height"):
-            v = getattr(self, key)
-            if not isinstance(v, int) or isinstance(v, bool) or not 16 <= v <= MAX_IMAGE_SIDE:
-                raise ValueError(f"{key} must be an integer number of pixels in [16, {MAX_IMAGE_SIDE}], got {v!r}")
-        if not (math.isfinite(self.fovy_deg) and 1.0 <= self.fovy_deg <= 150.0):
-            raise ValueError(f"fovy_deg must be a vertical field of view in [1, 150] degrees, got {self.fovy_deg!r}")
-        if not (math.isfinite(self.noise_depth_m) and 0.0 <= self.noise_depth_m <= 0.1):
-            raise ValueError(f"noise_depth_m must be a std. deviation in [0, 0.1] m, got {self.noise_depth_m!r}")
-        if not (math.isfinite(self.jitter_pos_m) and 0.0 <= self.jitter_pos_m <= 0.05):
-            raise ValueError(f"jitter_pos_m must be in [0, 0.05] metres (larger offsets push the part out of view), "
-                             f"got {self.jitter_pos_m!r}")
-        if not (math.isfinite(self.jitter_yaw_deg) and 0.0 <= self.jitter_yaw_deg <= 15.0):
-            raise ValueError(f"jitter_yaw_deg must be in [0, 15] degrees, got {self.jitter_yaw_deg!r}")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+            _check_int(key, getattr(self, key), MIN_IMAGE_SIDE, MAX_IMAGE_SIDE, "pixels")
+        _check_number("fovy_deg", self.fovy_deg, 1.0, 150.0, "degrees (vertical field of view)")
+        _check_number("noise_depth_m", self.noise_depth_m, 0.0, 0.1, "metres (std. deviation)")
+        _check_number("jitter_pos_m", self.jitter_pos_m, 0.0, 0.05,
+                      "metres (larger offsets push the part out of view)")
+        _check_number("jitter_yaw_deg", self.jitter_yaw_deg, 0.0, 15.0, "degrees")
+        _check_int("seed", self.seed, 0, MAX_SEED, "(a non-negative seed)")
+
+
+def _check_int(key: str, value: object, low: int, high: int, unit: str) -> None:
+    """An integer (not a bool) in [low, high], else a ValueError naming ``key``."""
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{key} must be an integer in [{low}, {high}] {unit}, got {value!r}")
+
+
+def _check_number(key: str, value: object, low: float, high: float, unit: str) -> None:
+    """A finite number (not a bool) in [low, high], else a ValueError naming ``key``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or \
+            not low <= value <= high:
+        raise ValueError(f"{key} must be a number in [{low:g}, {high:g}] {unit}, got {value!r}")

@@ -2,7 +2,8 @@
 
 Nothing is simulated: the part is a mocap body whose pose is written and propagated with ``mj_forward``. Images come
 from one offscreen :class:`mujoco.Renderer` per scene (shadows, reflections and multisampling off), created on first use
-and freed by :meth:`TestScene.close`.
+and freed by :meth:`TestScene.close`, which also drops the model and data: a closed scene raises
+:class:`~partflow.errors.SceneClosedError` when it is used again.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from typing import Any  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from partflow.errors import ConfigError, PlanningError, PluginError  # noqa: E402
+from partflow.errors import ConfigError, InputError, PluginError, SceneClosedError  # noqa: E402
 from partflow.interfaces import Scene  # noqa: E402
 from partflow.types import CameraIntrinsics, Observation, RGBDVideo, check_pose  # noqa: E402
 from partflow_testscene.mjcf import CAMERAS, NOMINAL_PART_POS, scene_xml  # noqa: E402
@@ -41,8 +42,18 @@ _EXIT_HOOK_REGISTERED = False
 
 def _close_renderers_at_exit() -> None:
     for scene in list(_RENDERING):
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(Exception):  # best effort at interpreter exit
             scene.close()
+
+
+def _free_renderer(renderer: mujoco.Renderer) -> None:
+    """Free a renderer's GL and MuJoCo render contexts now."""
+    try:
+        renderer.close()
+    finally:
+        # never let mujoco.Renderer.__del__ retry a failed free later (it prints EGL errors at exit)
+        renderer._gl_context = None
+        renderer._mjr_context = None
 
 
 class TestScene(Scene):
@@ -61,6 +72,7 @@ class TestScene(Scene):
         self.task_name = task
         self.task = TASK_SENTENCES[task]
         p = self.params
+        self._closed = False
         self._model = mujoco.MjModel.from_xml_string(scene_xml(width=p.width, height=p.height, fovy_deg=p.fovy_deg))
         self._data = mujoco.MjData(self._model)
         self._renderer: mujoco.Renderer | None = None
@@ -123,10 +135,11 @@ class TestScene(Scene):
         where it was afterwards.
         """
         del options
+        self._check_open()
         n = self._num_frames(num_frames)
-        if self._progress is None:
-            raise PlanningError("the testscene part was placed off its scripted motion with set_part_pose(); call "
-                                "reset() or set_progress() before asking for the oracle future")
+        if self._progress is None:  # a caller's misuse, not a planning outcome
+            raise InputError("the testscene part was placed off its scripted motion with set_part_pose(); call "
+                             "reset() or set_progress() before asking for the oracle future")
         self._check_camera(camera)
         t0 = self._progress
         ids = self._part_geoms
@@ -156,8 +169,8 @@ class TestScene(Scene):
         """
         n = self._num_frames(num_frames)
         if self._progress is None:
-            raise PlanningError("the testscene part was placed off its scripted motion with set_part_pose(); call "
-                                "reset() or set_progress() first")
+            raise InputError("the testscene part was placed off its scripted motion with set_part_pose(); call "
+                             "reset() or set_progress() first")
         return self._motion.displacements(n, self._progress)
 
     @property
@@ -184,7 +197,7 @@ class TestScene(Scene):
         """Move the part to progress ``t`` in [0, 1] of its motion (0 = start pose, 1 = goal)."""
         t = float(t)
         if not (np.isfinite(t) and 0.0 <= t <= 1.0):
-            raise ValueError(f"progress must be in [0, 1], got {t!r}")
+            raise InputError(f"progress must be in [0, 1], got {t!r}")
         self._apply_pose(self._motion.pose(t))
         self._progress = t
 
@@ -195,9 +208,10 @@ class TestScene(Scene):
 
     def part_pose(self) -> np.ndarray:
         """Current world pose (4x4 float64) of the part's body."""
+        data = self.data
         out = np.eye(4)
-        out[:3, :3] = self._data.xmat[self._body].reshape(3, 3)
-        out[:3, 3] = self._data.xpos[self._body]
+        out[:3, :3] = data.xmat[self._body].reshape(3, 3)
+        out[:3, 3] = data.xpos[self._body]
         return out
 
     # ------------------------------------------------------------------------------------------------------------------
@@ -209,24 +223,27 @@ class TestScene(Scene):
         Pixel ``(x, y)`` is the centre of column x and row y, so the centre of the image is ``((W-1)/2, (H-1)/2)``.
         """
         cid = self._check_camera(camera)
-        return CameraIntrinsics.from_fovy(float(self._model.cam_fovy[cid]), self.params.width, self.params.height)
+        return CameraIntrinsics.from_fovy(float(self.model.cam_fovy[cid]), self.params.width, self.params.height)
 
     def world_from_camera(self, camera: str = "front") -> np.ndarray:
         """4x4 pose of ``camera`` in the world, in OpenCV axes (+x right, +y down, +z forward)."""
         cid = self._check_camera(camera)
+        data = self.data
         out = np.eye(4)
-        out[:3, :3] = self._data.cam_xmat[cid].reshape(3, 3) @ OPENCV_FROM_MUJOCO_CAMERA
-        out[:3, 3] = self._data.cam_xpos[cid]
+        out[:3, :3] = data.cam_xmat[cid].reshape(3, 3) @ OPENCV_FROM_MUJOCO_CAMERA
+        out[:3, 3] = data.cam_xpos[cid]
         return out
 
     @property
     def model(self) -> mujoco.MjModel:
         """The MuJoCo model (read it; do not edit it)."""
+        self._check_open()
         return self._model
 
     @property
     def data(self) -> mujoco.MjData:
         """The MuJoCo data, kinematics up to date (use the scene's setters to move the part)."""
+        self._check_open()
         return self._data
 
     @property
@@ -238,34 +255,29 @@ class TestScene(Scene):
     # life cycle
 
     def close(self) -> None:
-        """Free the offscreen renderer (it is made again if the scene renders later)."""
-        renderer, self._renderer = getattr(self, "_renderer", None), None
+        """Free the offscreen renderer (its GL and MuJoCo render contexts) and drop the model and data. Idempotent;
+        using the scene afterwards raises :class:`~partflow.errors.SceneClosedError`."""
+        if self._closed:
+            return
+        self._closed = True
+        _RENDERING.discard(self)
+        renderer, self._renderer = self._renderer, None
+        self._model = self._data = None
         if renderer is not None:
-            _RENDERING.discard(self)
-            try:
-                renderer.close()
-            finally:
-                # never let mujoco.Renderer.__del__ retry a failed free later (it prints EGL errors at exit)
-                renderer._gl_context = None
-                renderer._mjr_context = None
-
-    def __enter__(self) -> TestScene:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):  # the GL context may already be gone at interpreter exit
-            self.close()
+            _free_renderer(renderer)
 
     # ------------------------------------------------------------------------------------------------------------------
     # internals
 
+    def _check_open(self) -> None:
+        if self._closed:
+            raise SceneClosedError(f"the testscene {self.task_name!r} scene was closed; make a new one with "
+                                   "make_scene() to keep using it")
+
     def _num_frames(self, num_frames: int | None) -> int:
         n = self.params.num_frames if num_frames is None else num_frames
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"num_frames must be an integer >= 1 (future frames after frame 0), got {num_frames!r}")
+            raise InputError(f"num_frames must be an integer >= 1 (future frames after frame 0), got {num_frames!r}")
         return int(n)
 
     def _check_camera(self, camera: str) -> int:
@@ -275,14 +287,16 @@ class TestScene(Scene):
         return cid
 
     def _apply_pose(self, pose: np.ndarray) -> None:
+        model, data = self.model, self.data
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, np.ascontiguousarray(pose[:3, :3]).reshape(-1))
-        self._data.mocap_pos[self._mocap] = pose[:3, 3]
-        self._data.mocap_quat[self._mocap] = quat
-        mujoco.mj_forward(self._model, self._data)
+        data.mocap_pos[self._mocap] = pose[:3, 3]
+        data.mocap_quat[self._mocap] = quat
+        mujoco.mj_forward(model, data)
 
     def _get_renderer(self) -> mujoco.Renderer:
         global _EXIT_HOOK_REGISTERED
+        self._check_open()
         if self._renderer is None:
             try:
                 renderer = mujoco.Renderer(self._model, self.params.height, self.params.width)
