@@ -183,7 +183,8 @@ def cmd_train_goal(args: argparse.Namespace) -> int:
     out = Path(args.out)
     held_text = f"; held-out median final-position error (cm): {log['holdout']}" if "holdout" in log else ""
     print(f"trained the goal model for {log['steps']} steps on {log['clips']} clips ({log['wall_time_s']:.1f} s)"
-          f"{held_text}. Outputs: {out}/model.safetensors, config.json, loss.png, train_log.json, checkpoint.pt"
+          f"{held_text}. Outputs: {out}/model.safetensors, config.json, loss.png, train_log.json, checkpoint.json "
+          f"(+ checkpoint-*.safetensors)"
           + (", holdout.json" if held else ""))
     return 0
 
@@ -217,7 +218,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     loss = f"{result.loss_history[-1]:.4f}" if result.loss_history else "n/a"
     print(f"trained {result.config.objective} for {result.steps} steps{resumed} on {result.device} "
           f"({result.wall_time_s:.1f} s); last loss {loss}. Outputs: {out}/model.safetensors, config.json, loss.png, "
-          f"train_log.json, checkpoint.pt")
+          f"train_log.json, checkpoint.json (+ checkpoint-*.safetensors)")
     return 0
 
 
@@ -358,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "plugins/videomodel/partflow_videomodel/trainconfig.py; examples in "
                                    "plugins/videomodel/configs/). Writes DIR/model.safetensors (EMA weights), "
                                    "DIR/config.json, DIR/loss.png, DIR/train_log.json, DIR/train_config.toml and a "
-                                   "training checkpoint DIR/checkpoint.pt; running it again on the same DIR resumes.")
+                                   "training checkpoint DIR/checkpoint.json (+ checkpoint-*.safetensors); running it "
+                                   "again on the same DIR resumes.")
     p.add_argument("--config", required=True, help="TOML training config")
     p.add_argument("--data", required=True, help="dataset folder written by partflow record")
     p.add_argument("--out", required=True, help="output directory (the trained model)")
@@ -372,7 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Train the goal network (plugins/videomodel/partflow_videomodel/goal.py): from any "
                                    "frame of a recorded clip, where the part ends up (its last centroid's pixel and "
                                    "height). Writes DIR/model.safetensors (EMA weights), DIR/config.json, DIR/loss.png, "
-                                   "DIR/train_log.json and DIR/checkpoint.pt (running it again resumes); with "
+                                   "DIR/train_log.json and DIR/checkpoint.json + checkpoint-*.safetensors (running it "
+                                   "again resumes); with "
                                    "--holdout-seeds, DIR/holdout.json compares its error on those clips with "
                                    "retrieval's.")
     p.add_argument("--data", required=True, help="dataset folder written by partflow record")

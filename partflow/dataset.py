@@ -24,7 +24,9 @@ frames are simulator ground truth), ``created`` (ISO 8601 time, UTC).
 
 Files are written through a temporary sibling (``*.h5.tmp``) and renamed into place, so a crash never leaves a half
 written ``.h5``. :func:`read_clip` checks everything and raises :class:`~partflow.errors.DatasetError` naming the file,
-the field and what is wrong. ``ROOT/manifest.json`` lists the clips of the last ``record`` run (see :func:`record`).
+the field and what is wrong. A clip holds numbers and one-line text only: a dataset or attribute of an object, opaque
+or compound HDF5 type (what could smuggle a pickle or other serialized object) is refused before it is read, and
+nothing in a clip is ever unpickled. ``ROOT/manifest.json`` lists the clips of the last ``record`` run (see :func:`record`).
 
 This module imports no simulator and no model; ``h5py`` is imported when a file is read or written.
 """
@@ -254,15 +256,34 @@ def _check_clip(clip: Clip, where: str) -> None:
         raise _fail(where, "width/height", f"intrinsics are for {k.width}x{k.height} but the frames are {w}x{h}")
 
 
+_NUMERIC_KINDS = "biuf"
+"""numpy dtype kinds a clip may hold: bool, signed and unsigned integers, floats (no objects, opaque bytes, records)."""
+
+
 def _attr(f: Any, where: str, name: str, kind: type) -> Any:
+    import h5py
+
     if name not in f.attrs:
         raise _fail(where, name, "attribute is missing")
+    dtype = f.attrs.get_id(name).dtype  # the stored type, looked at before the value is read
+    if kind is str:
+        if h5py.check_string_dtype(dtype) is None:
+            raise _fail(where, name, f"attribute must be a string, it is stored as {_describe_dtype(dtype)}")
+    elif dtype.kind not in _NUMERIC_KINDS:
+        what = "an integer" if kind is int else "a number"
+        raise _fail(where, name, f"attribute must be {what}, it is stored as {_describe_dtype(dtype)}")
     value = f.attrs[name]
     if kind is str:
         if isinstance(value, bytes):
-            value = value.decode("utf-8", "replace")
+            try:
+                value = value.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise _fail(where, name, f"attribute is not UTF-8 text ({exc}); is it serialized binary data?") from exc
         if not isinstance(value, str):
             raise _fail(where, name, f"attribute must be a string, got {type(value).__name__} {value!r}")
+        if any(ord(c) < 32 or ord(c) == 127 for c in value):   # one line of text: no newlines, no control bytes
+            raise _fail(where, name, f"attribute must be one line of text without control characters, got "
+                                     f"{value[:40]!r}")
         return value
     if kind is int:
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
@@ -276,6 +297,32 @@ def _attr(f: Any, where: str, name: str, kind: type) -> Any:
     return value
 
 
+def _describe_dtype(dtype: np.dtype) -> str:
+    if dtype.kind == "O":
+        return "an HDF5 variable-length or reference type (a numpy object array)"
+    if dtype.kind == "V":
+        return "an opaque or compound HDF5 type (raw bytes or records)"
+    return f"dtype {dtype}"
+
+
+def _check_numeric(node: Any, where: str, name: str) -> None:
+    """Refuse a dataset whose stored type is not plain numbers (object, opaque, compound, string), before reading it."""
+    if node.dtype.kind not in _NUMERIC_KINDS or node.dtype.fields is not None:
+        raise _fail(where, name, f"must hold numbers, it is stored as {_describe_dtype(node.dtype)}; a clip holds "
+                                 "only numeric arrays (record it again with `partflow record`)")
+
+
+def _check_members(f: Any, where: str) -> None:
+    """Every dataset in the file, read or not, must hold numbers (see :func:`_check_numeric`)."""
+    import h5py
+
+    def visit(name: str, node: Any) -> None:
+        if isinstance(node, h5py.Dataset):
+            _check_numeric(node, where, name)
+
+    f.visititems(visit)
+
+
 def _dataset(f: Any, where: str, name: str) -> np.ndarray:
     import h5py
 
@@ -284,7 +331,48 @@ def _dataset(f: Any, where: str, name: str) -> np.ndarray:
     node = f[name]
     if not isinstance(node, h5py.Dataset):
         raise _fail(where, name, f"must be a dataset, found a {type(node).__name__}")
+    _check_numeric(node, where, name)
     return node[()]
+
+
+def numeric_dataset(f: Any, where: str, name: str) -> Any:
+    """The h5py dataset ``name`` of an open clip file ``f``, checked to hold plain numbers, for a caller that reads only
+    part of it (a frame); :class:`DatasetError` naming ``where`` and ``name`` when it is missing or not numeric."""
+    import h5py
+
+    node = f.get(name)
+    if not isinstance(node, h5py.Dataset):
+        raise _fail(where, name, "dataset is missing" if node is None else f"must be a dataset, found a "
+                                                                            f"{type(node).__name__}")
+    _check_numeric(node, where, name)
+    return node
+
+
+def read_clip_header(path: str | Path) -> dict[str, Any]:
+    """A clip's attributes, checked as :func:`read_clip` checks them, without reading its frames: the string
+    attributes (``suite``, ``task``, ``sentence``, ``camera``, ``source``, ``created``), the integers (``seed``, ...)
+    and ``intrinsics`` (:class:`CameraIntrinsics`). Every problem is a :class:`DatasetError` naming the file."""
+    import h5py
+
+    where = str(path)
+    try:
+        with h5py.File(path, "r") as f:
+            out: dict[str, Any] = {name: _attr(f, where, name, str) for name in _STR_ATTRS}
+            out.update({name: _attr(f, where, name, int) for name in _INT_ATTRS})
+            if out["format_version"] not in KNOWN_VERSIONS:
+                raise _fail(where, "format_version", f"unknown version {out['format_version']}; this partflow reads "
+                                                     f"{', '.join(map(str, KNOWN_VERSIONS))} (upgrade partflow?)")
+            floats = {name: _attr(f, where, name, float) for name in _FLOAT_ATTRS}
+    except DatasetError:
+        raise
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
+        raise DatasetError(f"{where}: cannot read the HDF5 file, it is truncated or corrupt "
+                           f"({type(exc).__name__}: {exc}); delete it and record it again") from exc
+    try:
+        out["intrinsics"] = CameraIntrinsics(**floats, width=out["width"], height=out["height"])
+    except InputError as exc:
+        raise _fail(where, "fx/fy/cx/cy/width/height", str(exc)) from exc
+    return out
 
 
 def read_clip(path: str | Path) -> Clip:
@@ -305,6 +393,7 @@ def read_clip(path: str | Path) -> Clip:
             if version not in KNOWN_VERSIONS:
                 raise _fail(where, "format_version", f"unknown version {version}; this partflow reads "
                                                      f"{', '.join(map(str, KNOWN_VERSIONS))} (upgrade partflow?)")
+            _check_members(f, where)
             arrays = {name: _dataset(f, where, name) for name in _DATASETS}
             poses = _dataset(f, where, "part_poses") if "part_poses" in f else None
             strs = {name: _attr(f, where, name, str) for name in _STR_ATTRS}
@@ -312,7 +401,7 @@ def read_clip(path: str | Path) -> Clip:
             floats = {name: _attr(f, where, name, float) for name in _FLOAT_ATTRS}
     except DatasetError:
         raise
-    except (OSError, KeyError, RuntimeError, ValueError) as exc:  # h5py reports damaged files as OSError (mostly)
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:  # h5py: damaged files are OSError, mostly
         raise DatasetError(f"{where}: cannot read the HDF5 file, it is truncated or corrupt "
                            f"({type(exc).__name__}: {exc}); delete it and record it again") from exc
     try:

@@ -167,16 +167,19 @@ def test_train_goal_resumes_and_the_generator_ends_the_part_at_its_prediction(sl
     suite, root = slide_demos
     out = tmp_path / "goal"
     first = train_goal(root, out, steps=3, batch_size=4, checkpoint_every=1, holdout_seeds=[103], progress=False)
-    assert first["steps"] == 3 and first["clips"] == 3 and (out / "checkpoint.pt").is_file()
+    assert first["steps"] == 3 and first["clips"] == 3 and (out / "checkpoint.json").is_file()
+    assert len(list(out.glob("checkpoint-*.safetensors"))) == 1 and not (out / "checkpoint.pt").exists()
     early = json.loads((out / "train_log.json").read_text())["loss"]
     log = train_goal(root, out, steps=6, batch_size=4, checkpoint_every=1, holdout_seeds=[103], progress=False)
     full = json.loads((out / "train_log.json").read_text())
     assert log["steps"] == 6 and len(full["loss"]) == 6 and full["loss"][:3] == early  # continued, not restarted
     fresh = train_goal(root, tmp_path / "fresh", steps=6, batch_size=4, holdout_seeds=[103], progress=False)
     assert fresh["final_loss_mean50"] == pytest.approx(log["final_loss_mean50"], rel=1e-5)  # same run, resumed
+    fresh_loss = json.loads((tmp_path / "fresh" / "train_log.json").read_text())["loss"]
+    assert fresh_loss == pytest.approx(full["loss"], rel=1e-6)                              # step by step
     holdout = json.loads((out / "holdout.json").read_text())
     assert holdout["clips"] == 1 and set(holdout["tasks"]["slide"]) == {"goal", "retrieval"}
-    with pytest.raises(Exception, match="another run"):
+    with pytest.raises(CheckpointError, match="belongs to another run"):
         train_goal(root, out, steps=7, batch_size=2, checkpoint_every=1, holdout_seeds=[103], progress=False)
 
     registry = load_plugins().registry

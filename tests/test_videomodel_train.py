@@ -22,7 +22,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from partflow_videomodel.checkpoint import CheckpointError, load_trained  # noqa: E402
 from partflow_videomodel.config import ModelConfig  # noqa: E402
 from partflow_videomodel.data import frame_indices, load_training_data  # noqa: E402
-from partflow_videomodel.train import TRAIN_CHECKPOINT, train  # noqa: E402
+from partflow_videomodel.train import TRAIN_CHECKPOINT, read_train_checkpoint, train  # noqa: E402
 from partflow_videomodel.trainconfig import load_train_config, resolve_train_config  # noqa: E402
 from partflow_videomodel.views import covering_side, crop_box  # noqa: E402
 
@@ -160,7 +160,9 @@ def test_training_lowers_the_loss_and_writes_its_outputs(regression_model):
     assert log["loss"] == result.loss_history and log["steps"] == 60
     # the saved weights are the EMA copy, which differs from the raw weights in the training checkpoint
     model, model_config, extra = load_trained(out)
-    state = torch.load(out / TRAIN_CHECKPOINT, weights_only=True)
+    state = read_train_checkpoint(out)
+    assert TRAIN_CHECKPOINT == "checkpoint.json" and len(list(out.glob("checkpoint-*.safetensors"))) == 1
+    assert not (out / "checkpoint.pt").exists()
     assert model_config.task_names == TASKS and extra["crop_sides"] == config["crop_sides"]
     assert all(torch.equal(v, state["ema"][k]) for k, v in model.state_dict().items())
     assert not all(torch.equal(state["model"][k], state["ema"][k]) for k in state["model"])
@@ -177,7 +179,9 @@ def test_a_killed_run_resumes_where_its_checkpoint_left_off(tmp_path, data_dir):
         train(TINY, data_dir, tmp_path / "killed", steps=30, lr=3e-3, checkpoint_every=10, progress=False,
               on_step=kill_at_25)
     assert not (tmp_path / "killed" / "model.safetensors").exists()
-    assert torch.load(tmp_path / "killed" / TRAIN_CHECKPOINT, weights_only=True)["step"] == 20
+    assert read_train_checkpoint(tmp_path / "killed")["step"] == 20
+    # the manifest names the one tensors file left: the saves at steps 10 and 20 replaced each other
+    assert [p.name[:18] for p in (tmp_path / "killed").glob("checkpoint-*.safetensors")] == ["checkpoint-0000020"]
     resumed = train(TINY, data_dir, tmp_path / "killed", steps=30, lr=3e-3, checkpoint_every=10, progress=False)
     assert resumed.resumed_from == 20 and resumed.steps == 30 and len(resumed.loss_history) == 30
     # the continued run drew the same batches as the uninterrupted one
@@ -198,10 +202,21 @@ def test_corrupt_or_mismatched_training_checkpoints_are_clear_errors(tmp_path, d
     ckpt = out / TRAIN_CHECKPOINT
     good = ckpt.read_bytes()
     ckpt.write_bytes(good[: len(good) // 2])
-    with pytest.raises(CheckpointError, match=r"checkpoint\.pt: cannot read the training checkpoint, it is truncated"):
+    with pytest.raises(CheckpointError, match=r"checkpoint\.json: cannot read the training checkpoint, it is truncated"):
         train(TINY, data_dir, out, steps=70, lr=3e-3, progress=False)
     ckpt.write_bytes(b"not a checkpoint at all")
-    with pytest.raises(CheckpointError, match=r"checkpoint\.pt"):
+    with pytest.raises(CheckpointError, match=r"checkpoint\.json"):
+        train(TINY, data_dir, out, steps=70, lr=3e-3, progress=False)
+    ckpt.write_bytes(good)
+    (tensors,) = out.glob("checkpoint-*.safetensors")
+    whole = tensors.read_bytes()
+    tensors.write_bytes(whole[: len(whole) // 2])                          # a changed tensors file is never parsed
+    with pytest.raises(CheckpointError, match=r"checkpoint-0000060-.*safetensors: its size or SHA-256"):
+        train(TINY, data_dir, out, steps=70, lr=3e-3, progress=False)
+    tensors.write_bytes(whole)
+    manifest = json.loads(good)
+    (out / TRAIN_CHECKPOINT).write_text(json.dumps({**manifest, "tensors": "../../elsewhere.safetensors"}))
+    with pytest.raises(CheckpointError, match=r"'tensors' must name a checkpoint-<step>-<token>\.safetensors"):
         train(TINY, data_dir, out, steps=70, lr=3e-3, progress=False)
     ckpt.write_bytes(good)
     with pytest.raises(CheckpointError, match=r"another model config \(channels: \[8, 16\] there, \[8, 32\] here\)"):

@@ -31,7 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from partflow.errors import PartflowError  # noqa: E402
+from partflow.errors import DatasetError, PartflowError  # noqa: E402
 from partflow.formatting import number, percent  # noqa: E402
 from partflow.geometry.camera import depth_to_points  # noqa: E402
 from partflow.geometry.rigid import pose_error  # noqa: E402
@@ -91,7 +91,14 @@ def _save_episode(path: Path, ep: Episode) -> None:
 
 
 def _load_episode(path: Path, task: str, camera: str, seed: int) -> Episode:
-    d = np.load(path)
+    try:
+        return _read_episode(path, task, camera, seed)
+    except (ValueError, KeyError, OSError) as exc:     # numpy refuses an object (pickled) array with a ValueError
+        raise DatasetError(f"{path}: not a readable cache file of this benchmark ({exc}); delete it") from exc
+
+
+def _read_episode(path: Path, task: str, camera: str, seed: int) -> Episode:
+    d = np.load(path, allow_pickle=False)  # a cache file is data: never unpickle it
     fx, fy, cx, cy, w, h = d["intrinsics"].tolist()
     k = CameraIntrinsics(fx, fy, cx, cy, int(w), int(h))
     obs = Observation(rgb=d["obs_rgb"], depth=d["obs_depth"], intrinsics=k, world_from_camera=d["world_from_camera"],

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from partflow.dataset import list_clips, read_clip
+from partflow.dataset import list_clips, numeric_dataset, read_clip, read_clip_header
 from partflow.errors import ConfigError, DatasetError, InputError
 from partflow.geometry.camera import depth_to_points, project
 from partflow.interfaces import VideoGenerator
@@ -131,20 +131,14 @@ class RetrievalGenerator(VideoGenerator):
         return root
 
     def _entries(self, root: Path) -> list[_Entry]:
-        """The clips under ``root`` with their attributes (read once per file and modification time)."""
-        import h5py
-
+        """The clips under ``root`` with their attributes (read once per file and modification time, checked as
+        :func:`~partflow.dataset.read_clip` checks them)."""
         out = []
         for path in list_clips(root):
             mtime = path.stat().st_mtime
             entry = self._index.get(path)
             if entry is None or entry.mtime != mtime:
-                try:
-                    with h5py.File(path, "r") as f:
-                        attrs = {k: str(f.attrs.get(k, "")) for k in ("task", "sentence", "camera")}
-                except OSError as exc:
-                    raise DatasetError(f"{path}: cannot read the HDF5 file, it is truncated or corrupt ({exc}); "
-                                       "delete it and record it again") from exc
+                attrs = read_clip_header(path)
                 entry = _Entry(path, attrs["task"], attrs["sentence"], attrs["camera"], mtime)
                 self._index[path] = entry
             out.append(entry)
@@ -154,15 +148,14 @@ class RetrievalGenerator(VideoGenerator):
         if entry.centroid is None:
             import h5py
 
+            k = read_clip_header(entry.path)["intrinsics"]
+            where = str(entry.path)
             try:
-                with h5py.File(entry.path, "r") as f:
-                    depth = np.asarray(f["depth"][0], dtype=np.float32)
-                    mask = np.asarray(f["masks"][0], dtype=bool)
-                    wfc = np.asarray(f["world_from_camera"], dtype=np.float64)
-                    k = CameraIntrinsics(fx=float(f.attrs["fx"]), fy=float(f.attrs["fy"]), cx=float(f.attrs["cx"]),
-                                         cy=float(f.attrs["cy"]), width=int(f.attrs["width"]),
-                                         height=int(f.attrs["height"]))
-            except (OSError, KeyError, ValueError, InputError) as exc:
+                with h5py.File(entry.path, "r") as f:     # frame 0 only; numbers only (no object or opaque types)
+                    depth = np.asarray(numeric_dataset(f, where, "depth")[0], dtype=np.float32)
+                    mask = np.asarray(numeric_dataset(f, where, "masks")[0], dtype=bool)
+                    wfc = np.asarray(numeric_dataset(f, where, "world_from_camera")[()], dtype=np.float64)
+            except (OSError, KeyError, ValueError, IndexError) as exc:
                 raise DatasetError(f"{entry.path}: cannot read frame 0 of the clip ({type(exc).__name__}: {exc})") from exc
             entry.centroid = part_centroid(depth, mask, k, wfc)
         return entry.centroid

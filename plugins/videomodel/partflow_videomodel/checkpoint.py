@@ -6,7 +6,8 @@ sentences, a summary of the training data and of the run) are returned by :func:
 
 Every problem with a checkpoint folder -- a missing file, unreadable JSON, an invalid config, a truncated or corrupt
 weights file, missing, unexpected or wrongly shaped tensors -- is a :class:`CheckpointError` whose message names the
-file and what is wrong. (A missing folder or file is also a ``FileNotFoundError``.)
+file and what is wrong. (A missing folder or file is also a ``FileNotFoundError``.) Only JSON and safetensors are
+parsed: no file here is ever unpickled, and nothing else in the folder (a ``*.pt`` beside the weights) is read.
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ def load_trained(folder: str | Path, device: Any = "cpu") -> tuple[Any, ModelCon
     if not weights.is_file():
         raise MissingCheckpointError(f"{folder} is not a video-model checkpoint: {WEIGHTS_FILE} is missing"
                                      + (" (training has not finished? a training checkpoint is there)"
-                                        if (folder / "checkpoint.pt").is_file() else ""))
+                                        if (folder / "checkpoint.json").is_file() else ""))
     try:
         state = load_file(str(weights))
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:

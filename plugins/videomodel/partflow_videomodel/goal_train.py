@@ -3,10 +3,12 @@
 Every frame t before a clip's last is one example: the input is frame t, the target the last frame's part centroid
 (its projection into the image and its world height). Batches are shifted by a random whole number of pixels (the
 target moves with them) so that the detector learns goals at positions the few recordings never showed. Training
-keeps EMA weights, writes an atomic training checkpoint every ``checkpoint_every`` steps and resumes from it; the
-outputs are ``model.safetensors`` + ``config.json`` (EMA weights), ``loss.png``, ``train_log.json`` and, with held-out
-seeds, ``holdout.json``: the median error of the predicted final position per task against the retrieval baseline's
-(the nearest training demo of the task and camera, moved onto the part by one translation).
+keeps EMA weights, writes a training checkpoint every ``checkpoint_every`` steps (``checkpoint.json`` naming a
+``checkpoint-*.safetensors``, :mod:`partflow_videomodel.train_state`: no pickle, atomic) and resumes from it; an old
+pickle ``checkpoint.pt`` in the folder is refused unopened. The outputs are ``model.safetensors`` + ``config.json``
+(EMA weights), ``loss.png``, ``train_log.json`` and, with held-out seeds, ``holdout.json``: the median error of the
+predicted final position per task against the retrieval baseline's (the nearest training demo of the task and camera,
+moved onto the part by one translation).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from torch.nn import functional as F
 from partflow.dataset import list_clips, read_clip
 from partflow.errors import DatasetError
 from partflow.geometry.camera import depth_to_points, project
+from partflow_videomodel.checkpoint import CheckpointError
 from partflow_videomodel.goal import (
     GoalConfig,
     GoalModel,
@@ -40,15 +43,26 @@ from partflow_videomodel.goal import (
     soft_readout,
 )
 from partflow_videomodel.train import (
-    _atomic_torch_save,
     _atomic_write_text,
     _ema_update,
     _plot_loss,
     ema_decay,
     resolve_device,
 )
+from partflow_videomodel.train_state import (
+    MANIFEST,
+    load_optimizer,
+    load_state,
+    optimizer_parts,
+    prefixed,
+    refuse_legacy,
+    save_state,
+    unprefixed,
+)
 
-CHECKPOINT = "checkpoint.pt"
+CHECKPOINT = MANIFEST
+CHECKPOINT_FORMAT = "partflow-goal-train"
+CHECKPOINT_VERSION = 2  # 1 was a torch.save pickle, no longer read
 
 
 @dataclass
@@ -124,14 +138,46 @@ def _fingerprint(clips: list[GoalClip]) -> list[str]:
     return [c.path for c in clips]
 
 
+def _resume(path: Path, document: dict[str, Any], tensors: dict[str, torch.Tensor], args: dict[str, Any],
+            data: list[str], net: GoalNet, ema_net: GoalNet, opt: torch.optim.Optimizer,
+            rng: np.random.Generator) -> tuple[int, list[float], float]:
+    """Check that the checkpoint belongs to this run and load it; returns (step, loss history, elapsed seconds)."""
+    from partflow_videomodel.checkpoint import check_state_dict
+
+    hint = "use another --out folder, or delete its checkpoint.json and checkpoint-*.safetensors to start over"
+    if document.get("format") != CHECKPOINT_FORMAT or document.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path}: not a goal-model training checkpoint of version {CHECKPOINT_VERSION} (format "
+                              f"{document.get('format')!r}, version {document.get('version')!r}); {hint}")
+    if document.get("args") != args or document.get("data") != data:
+        what = "arguments" if document.get("args") != args else "data"
+        raise CheckpointError(f"{path} belongs to another run (other {what}); {hint}")
+    step, history = document.get("step"), document.get("history")
+    if (isinstance(step, bool) or not isinstance(step, int) or step < 0 or not isinstance(history, list)
+            or len(history) != step):
+        raise CheckpointError(f"{path}: its step {step!r} and loss history do not match; {hint}")
+    for name, module in (("net", net), ("ema", ema_net)):
+        state = unprefixed(name, tensors)
+        check_state_dict(f"{path} ({name})", module.state_dict(), state)
+        module.load_state_dict(state)
+    load_optimizer(opt, tensors, document.get("optimizer"), where=str(path))
+    try:
+        rng.bit_generator.state = document["rng"]
+        elapsed = float(document["elapsed_s"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: the saved generator state or time is not valid ({exc}); {hint}") from exc
+    return step, [float(v) for v in history], elapsed
+
+
 def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, batch_size: int = 16, lr: float = 1e-3,
                ema: float = 0.995, checkpoint_every: int = 100, max_shift: int = 24,
                holdout_seeds: Collection[int] = (), config: GoalConfig | None = None,
                device: str | None = None, progress: bool = True) -> dict[str, Any]:
     """Train the goal model on the clips under ``data_dir`` (minus ``holdout_seeds``) into ``out_dir``; resumes from
-    ``out_dir/checkpoint.pt`` when it holds a run of the same data and arguments. Returns the training log."""
+    ``out_dir/checkpoint.json`` when it holds a run of the same data and arguments (a checkpoint of another run is a
+    :class:`CheckpointError`). Returns the training log."""
     config = dataclasses.replace(config) if config is not None else GoalConfig()  # the caller's stays as it was
     out_dir = Path(out_dir)
+    refuse_legacy(out_dir)                    # before the data is read: an old pickle is never opened, and said so fast
     out_dir.mkdir(parents=True, exist_ok=True)
     t_data = time.perf_counter()
     every = load_goal_clips(data_dir, config, progress=progress)
@@ -162,28 +208,19 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
     rng = np.random.default_rng(config.seed)
     args = {"batch_size": batch_size, "lr": lr, "ema": ema, "max_shift": max_shift, "holdout_seeds": sorted(held),
             "config": config.to_dict()}
+    args = json.loads(json.dumps(args))                    # as the checkpoint's JSON gives them back, to compare
     ckpt = out_dir / CHECKPOINT
     start, history, elapsed_before = 0, [], 0.0
-    if ckpt.exists():
-        try:
-            state = torch.load(ckpt, map_location="cpu", weights_only=False)
-        except Exception as exc:  # noqa: BLE001 - any unpickling failure means the file is damaged
-            raise DatasetError(f"{ckpt}: cannot read the training checkpoint, it is truncated or corrupt ({exc}); "
-                               "delete it to start over") from exc
-        if state.get("args") != args or state.get("data") != _fingerprint(clips):
-            raise DatasetError(f"{ckpt} belongs to another run (other data or arguments); use another --out or "
-                               "delete it to start over")
-        net.load_state_dict(state["net"])
-        ema_net.load_state_dict(state["ema"])
-        opt.load_state_dict(state["opt"])
-        rng.bit_generator.state = json.loads(state["rng"])
-        start, history, elapsed_before = int(state["step"]), list(state["history"]), float(state["elapsed_s"])
+    loaded = load_state(out_dir)
+    if loaded is not None:
+        start, history, elapsed_before = _resume(ckpt, *loaded, args, _fingerprint(clips), net, ema_net, opt, rng)
 
     def save(step: int, elapsed: float) -> None:
-        _atomic_torch_save({"step": step, "args": args, "data": _fingerprint(clips), "net": net.state_dict(),
-                            "ema": ema_net.state_dict(), "opt": opt.state_dict(),
-                            "rng": json.dumps(rng.bit_generator.state), "history": history, "elapsed_s": elapsed},
-                           ckpt)
+        opt_tensors, opt_json = optimizer_parts(opt.state_dict())
+        save_state(out_dir, {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "step": step, "args": args,
+                             "data": _fingerprint(clips), "optimizer": opt_json, "rng": rng.bit_generator.state,
+                             "history": history, "elapsed_s": elapsed},
+                   {**prefixed("net", net.state_dict()), **prefixed("ema", ema_net.state_dict()), **opt_tensors})
 
     bar = None
     if progress:

@@ -2,12 +2,15 @@
 
 What a run writes into ``out_dir``:
 
-* ``checkpoint.pt`` every ``checkpoint_every`` steps and at the end (through a temporary file and a rename, so a kill
-  never leaves half of one): the model, its EMA copy, the optimiser, the step, the random generators' states, the loss
-  history, the training arguments and a fingerprint of the data. A run started on a folder that holds one continues
-  from its step (a killed run loses at most ``checkpoint_every`` steps); the continued run draws the same batches and
-  noise as an uninterrupted one. A checkpoint that is corrupt or was written for another model, other training
-  arguments or other data is a :class:`~partflow_videomodel.checkpoint.CheckpointError` naming the file.
+* a training checkpoint every ``checkpoint_every`` steps and at the end: ``checkpoint.json`` naming a
+  ``checkpoint-<step>-<token>.safetensors`` (:mod:`partflow_videomodel.train_state`: no pickle, and a kill never leaves
+  half of one or a mismatched pair). The tensors file holds the model, its EMA copy, the optimiser's tensors and the
+  torch generator's state; the JSON the step, numpy's generator state, the loss history, the model config, the
+  training arguments and a fingerprint of the data. A run started on a folder that holds one continues from its step
+  (a killed run loses at most ``checkpoint_every`` steps); the continued run draws the same batches and noise as an
+  uninterrupted one. A checkpoint that is corrupt or was written for another model, other training arguments or other
+  data is a :class:`~partflow_videomodel.checkpoint.CheckpointError` naming the file, and so is an old pickle
+  ``checkpoint.pt`` in the folder, which is never opened.
 * at the end: ``model.safetensors`` (the EMA weights, which inference uses) and ``config.json`` (``{"model":
   ModelConfig, "tasks": {name: sentence}, "crop_sides": {task: {camera: side}}, "image_sizes", "data": summary,
   "training": arguments, steps, wall time, final loss}``), ``loss.png`` and ``train_log.json``.
@@ -25,9 +28,7 @@ import dataclasses
 import json
 import math
 import os
-import pickle
 import time
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,13 +47,24 @@ from partflow_videomodel.checkpoint import (
 from partflow_videomodel.config import ModelConfig
 from partflow_videomodel.data import CROP_BORDER, CROP_MARGIN, TrainingData, load_training_data
 from partflow_videomodel.objectives import make_objective
+from partflow_videomodel.train_state import (
+    MANIFEST,
+    load_optimizer,
+    load_state,
+    optimizer_parts,
+    prefixed,
+    refuse_legacy,
+    save_state,
+    unprefixed,
+)
 from partflow_videomodel.unet import UNet, count_parameters
 
-TRAIN_CHECKPOINT = "checkpoint.pt"
+TRAIN_CHECKPOINT = MANIFEST
+"""The training checkpoint's manifest in ``out_dir`` (see :mod:`partflow_videomodel.train_state`)."""
 TRAIN_LOG = "train_log.json"
 LOSS_PLOT = "loss.png"
 CHECKPOINT_FORMAT = "partflow-videomodel-train"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 1 was a torch.save pickle, no longer read
 
 
 @dataclass
@@ -110,18 +122,6 @@ def _ema_update(ema_model: torch.nn.Module, model: torch.nn.Module, decay: float
         e.copy_(b)
 
 
-def _atomic_torch_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        torch.save(obj, tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _atomic_write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
@@ -133,28 +133,35 @@ def _fingerprint(data: TrainingData) -> dict[str, Any]:
     return {"files": [c.path for c in data.clips], "crop_sides": data.crop_sides, "crop_margin": data.margin}
 
 
-def read_train_checkpoint(path: str | Path) -> dict[str, Any]:
-    """The training state saved at ``path`` (validated for format); :class:`CheckpointError` naming it otherwise."""
-    path = Path(path)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError, KeyError) as exc:
-        raise CheckpointError(f"{path}: cannot read the training checkpoint, it is truncated or corrupt "
-                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); delete it to "
-                              f"start the run over") from exc
-    keys = ("format", "version", "step", "config", "train_args", "data", "model", "ema", "optimizer", "rng",
-            "loss_history", "elapsed_s")
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a partflow video-model training checkpoint")
-    if state.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path}: training checkpoint version {state.get('version')!r}, this code reads "
+def read_train_checkpoint(out_dir: str | Path) -> dict[str, Any] | None:
+    """The training state in ``out_dir`` (validated for format), ``None`` when there is none: the JSON document's keys,
+    with ``model`` and ``ema`` (state dicts), ``optimizer`` (``(tensors, JSON)`` for
+    :func:`~partflow_videomodel.train_state.load_optimizer`) and ``rng`` (``{"numpy": state dict, "torch": uint8
+    tensor}``). A corrupt one, or an old pickle ``checkpoint.pt``, is a :class:`CheckpointError` naming the file."""
+    loaded = load_state(out_dir)
+    if loaded is None:
+        return None
+    document, tensors = loaded
+    path = Path(out_dir) / TRAIN_CHECKPOINT
+    keys = ("format", "version", "step", "config", "train_args", "data", "optimizer", "rng_numpy", "loss_history",
+            "elapsed_s")
+    if document.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a partflow video-model training checkpoint (format "
+                              f"{document.get('format')!r}); is it a train-goal folder?")
+    if document.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path}: training checkpoint version {document.get('version')!r}, this code reads "
                               f"{CHECKPOINT_VERSION}")
-    missing = [k for k in keys if k not in state]
+    missing = [k for k in keys if k not in document] + [k for k in ("rng/torch",) if k not in tensors]
     if missing:
         raise CheckpointError(f"{path}: the training checkpoint lacks {', '.join(missing)}")
-    if not isinstance(state["loss_history"], list) or len(state["loss_history"]) != state["step"]:
-        raise CheckpointError(f"{path}: the loss history does not match the step ({state['step']})")
-    return state
+    step = document["step"]
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        raise CheckpointError(f"{path}: the step must be a non-negative integer, got {step!r}")
+    if not isinstance(document["loss_history"], list) or len(document["loss_history"]) != step:
+        raise CheckpointError(f"{path}: the loss history does not match the step ({step})")
+    return {**document, "model": unprefixed("model", tensors), "ema": unprefixed("ema", tensors),
+            "optimizer": (tensors, document["optimizer"]),
+            "rng": {"numpy": document["rng_numpy"], "torch": tensors["rng/torch"]}}
 
 
 def _differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
@@ -189,10 +196,7 @@ def _resume(path: Path, state: dict[str, Any], config: ModelConfig, train_args: 
     for name, module in (("model", model), ("ema", ema_model)):
         check_state_dict(f"{path} ({name})", module.state_dict(), state[name])
         module.load_state_dict(state[name])
-    try:
-        optimizer.load_state_dict(state["optimizer"])
-    except (ValueError, KeyError, RuntimeError) as exc:
-        raise CheckpointError(f"{path}: the optimiser state does not fit the model ({exc}){hint}") from exc
+    load_optimizer(optimizer, *state["optimizer"], where=str(path))
 
 
 def _input_kind(config: ModelConfig) -> str:
@@ -301,6 +305,7 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
     what is written.
     """
     _check_args(steps, batch_size, lr, ema, checkpoint_every)
+    refuse_legacy(out_dir)                    # before the data is read: an old pickle is never opened, and said so fast
     if seed is not None:
         config = dataclasses.replace(config, seed=int(seed))
     out_dir = Path(out_dir)
@@ -327,17 +332,22 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
     train_args = {"batch_size": batch_size, "lr": float(lr), "ema": float(ema), "seed": config.seed}
     if init_from:
         train_args["init_from"] = str(init_from)
-    fingerprint = _fingerprint(data)
+    train_args = json.loads(json.dumps(train_args))       # as the checkpoint's JSON gives them back, to compare
+    fingerprint = json.loads(json.dumps(_fingerprint(data)))
     ckpt_path = out_dir / TRAIN_CHECKPOINT
     start, history, elapsed_before, resumes = 0, [], 0.0, []
-    if ckpt_path.exists():
-        state = read_train_checkpoint(ckpt_path)
+    state = read_train_checkpoint(out_dir)
+    if state is not None:
         _resume(ckpt_path, state, config, train_args, fingerprint, model, ema_model, optimizer)
         start, history = int(state["step"]), [float(v) for v in state["loss_history"]]
         elapsed_before = float(state["elapsed_s"])
         resumes = [int(s) for s in state.get("resumes", [])] + [start]
-        batch_rng.bit_generator.state = json.loads(state["rng"]["numpy"])
-        noise_gen.set_state(state["rng"]["torch"])
+        try:
+            batch_rng.bit_generator.state = state["rng"]["numpy"]
+            noise_gen.set_state(state["rng"]["torch"])
+        except (TypeError, ValueError, KeyError, RuntimeError) as exc:
+            raise CheckpointError(f"{ckpt_path}: the saved random generator states are not valid here ({exc}); "
+                                  "delete the checkpoint to start over") from exc
     out_dir.mkdir(parents=True, exist_ok=True)
 
     cond_all, frames_all, task_all = data.cond.to(dev), data.frames.to(dev), data.task.to(dev)
@@ -345,14 +355,14 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
     n_examples = len(data)
 
     def save(step: int, elapsed: float) -> None:
-        _atomic_torch_save({
+        opt_tensors, opt_json = optimizer_parts(optimizer.state_dict())
+        tensors = {**prefixed("model", model.state_dict()), **prefixed("ema", ema_model.state_dict()), **opt_tensors,
+                   "rng/torch": noise_gen.get_state()}
+        save_state(out_dir, {
             "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "step": step, "config": config.to_dict(),
-            "train_args": train_args, "data": fingerprint,
-            "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-            "ema": {k: v.detach().cpu() for k, v in ema_model.state_dict().items()},
-            "optimizer": optimizer.state_dict(),
-            "rng": {"numpy": json.dumps(batch_rng.bit_generator.state), "torch": noise_gen.get_state()},
-            "loss_history": list(history), "elapsed_s": elapsed, "resumes": resumes}, ckpt_path)
+            "train_args": train_args, "data": fingerprint, "optimizer": opt_json,
+            "rng_numpy": batch_rng.bit_generator.state, "loss_history": list(history), "elapsed_s": elapsed,
+            "resumes": resumes}, tensors)
 
     bar = None
     if progress:
@@ -404,7 +414,8 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
     save_checkpoint(out_dir, ema_model, config, extra=extra)
     _plot_loss(history, out_dir / LOSS_PLOT, f"{config.objective}: {len(data)} clips, {step} steps, batch {batch_size}")
     log = {**training, "model": config.to_dict(), "data_dir": str(data_dir), "clips": len(data), "loss": history,
-           "outputs": [WEIGHTS_FILE, CONFIG_FILE, LOSS_PLOT, TRAIN_LOG, TRAIN_CHECKPOINT]}
+           "outputs": [WEIGHTS_FILE, CONFIG_FILE, LOSS_PLOT, TRAIN_LOG, TRAIN_CHECKPOINT,
+                       "checkpoint-*.safetensors"]}
     _atomic_write_text(out_dir / TRAIN_LOG, json.dumps(log, indent=1) + "\n")
     return TrainResult(out_dir=out_dir, steps=step, resumed_from=start, loss_history=history, wall_time_s=wall,
                        config=config, device=str(dev), extra=extra)
