@@ -648,10 +648,10 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
             scene = suite.make_scene(task)
             try:
                 task_cameras = list(cameras or scene.cameras)
-                bad = [c for c in task_cameras if c not in scene.cameras]
+                bad = [c for c in task_cameras if c not in scene.all_cameras]
                 if bad:
                     raise ConfigError(f"unknown camera(s) {', '.join(bad)}; suite '{name}' has "
-                                      f"{', '.join(scene.cameras)}")
+                                      f"{', '.join(scene.all_cameras)}")
                 if bar is not None and bar.total is None:
                     bar.total = len(task_cameras) * len(seeds) * len(tasks)
                     bar.refresh()

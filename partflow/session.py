@@ -78,8 +78,8 @@ def plan_on_scene(backends: Backends, config: ResolvedConfig, scene: Scene,
                   camera: str | None = None) -> tuple[Plan, Observation]:
     """Observe the scene from ``camera`` (default: run.camera, else the scene's first camera) and plan."""
     camera = camera or config.run.camera or scene.cameras[0]
-    if camera not in scene.cameras:
-        raise ConfigError(f"unknown camera '{camera}'; this scene has {', '.join(scene.cameras)}")
+    if camera not in scene.all_cameras:
+        raise ConfigError(f"unknown camera '{camera}'; this scene has {', '.join(scene.all_cameras)}")
     backends.bind_scene(scene)
     with running(backends.suite):
         observation = scene.observe(camera)

@@ -184,8 +184,8 @@ def video_report(generators: Sequence[Generator], registry: BackendRegistry, tas
         bar = tqdm(total=total, desc="video report", unit="episode", dynamic_ncols=True)
     try:
         for task, camera, seed, scene in _episodes(suite.make_scene, tasks, cams, seeds):
-            if camera not in scene.cameras:
-                raise ConfigError(f"unknown camera '{camera}'; this scene has {', '.join(scene.cameras)}")
+            if camera not in scene.all_cameras:
+                raise ConfigError(f"unknown camera '{camera}'; this scene has {', '.join(scene.all_cameras)}")
             rows: dict[str, RGBDVideo] = {}
             oracle = None
             for label in labels:
