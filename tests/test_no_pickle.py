@@ -354,3 +354,31 @@ def test_the_tracking_benchmarks_npz_cache_never_unpickles(tmp_path, marker, mon
     with pytest.raises(DatasetError, match=r"door-open_corner_30_4\.npz: not a readable cache file") as info:
         bench._load_episode(path, "door-open", "corner", 30)
     assert isinstance(info.value, PartflowError)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the training state's two files
+
+
+def test_a_save_killed_between_its_two_files_leaves_the_previous_checkpoint_whole(torch, tmp_path, monkeypatch):
+    from partflow_videomodel import train_state
+
+    train_state.save_state(tmp_path, {"step": 1, "note": "first"}, {"model/w": torch.ones(3)})
+    real = train_state._replace
+
+    def killed_at_the_manifest(tmp: Path, path: Path) -> None:
+        if path.name == train_state.MANIFEST:
+            raise KeyboardInterrupt                                     # the tensors file is in place, the JSON not
+        real(tmp, path)
+
+    monkeypatch.setattr(train_state, "_replace", killed_at_the_manifest)
+    with pytest.raises(KeyboardInterrupt):
+        train_state.save_state(tmp_path, {"step": 2, "note": "second"}, {"model/w": torch.zeros(3)})
+    monkeypatch.setattr(train_state, "_replace", real)
+    document, tensors = train_state.load_state(tmp_path)
+    assert document["step"] == 1 and torch.equal(tensors["model/w"], torch.ones(3))    # a matching pair, the old one
+    assert len(list(tmp_path.glob("checkpoint-*.safetensors"))) == 1 and not list(tmp_path.glob(".*.tmp"))
+    train_state.save_state(tmp_path, {"step": 2, "note": "second"}, {"model/w": torch.zeros(3)})
+    document, tensors = train_state.load_state(tmp_path)
+    assert document["step"] == 2 and torch.equal(tensors["model/w"], torch.zeros(3))
+    assert [p.name[:18] for p in tmp_path.glob("checkpoint-*.safetensors")] == ["checkpoint-0000002"]
