@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Set up partflow from a fresh clone: system libraries (apt, when missing), a virtual environment at .venv, and
-# partflow with every built-in plugin installed into it (editable). Safe to rerun: it only installs what is missing.
+# Set up partflow from a fresh clone: system libraries (apt, when missing), a virtual environment at .venv (or $VENV),
+# and partflow (with its test and ray extras) and every built-in plugin installed into it (editable). Safe to rerun: it
+# only installs what is missing. It prints only what it does; pip's own output goes to $VENV/setup.log, whose tail is
+# printed when pip fails.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -19,21 +21,36 @@ if [ ${#missing[@]} -gt 0 ]; then
   fi
 fi
 
+VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3.11}
 command -v "$PYTHON" >/dev/null || PYTHON=python3
-if [ ! -x .venv/bin/python ]; then
-  echo "setup: creating .venv with $($PYTHON --version)"
-  "$PYTHON" -m venv .venv
+if [ ! -x "$VENV/bin/python" ]; then
+  echo "setup: creating $VENV with $($PYTHON --version)"
+  "$PYTHON" -m venv "$VENV"
 fi
-PIP=(.venv/bin/python -m pip --disable-pip-version-check)
-"${PIP[@]}" install -q --upgrade "pip>=24" "setuptools>=68" wheel
+
+# pip's progress, its index warnings and the build backends' banners go to the log, not the screen; a failure shows
+# the log's tail, so pip's errors still reach the user.
+LOG="$VENV/setup.log"
+: >"$LOG"
+PIP=("$VENV/bin/python" -m pip --disable-pip-version-check)
+pip_logged() {
+  if ! "${PIP[@]}" "$@" >>"$LOG" 2>&1; then
+    echo "setup: pip install failed; the last lines of $LOG:" >&2
+    tail -n 40 "$LOG" >&2
+    exit 1
+  fi
+}
+# setuptools >= 77 reads the SPDX license strings of partflow's pyproject files.
+pip_logged install --upgrade "pip>=24" "setuptools>=77" wheel
 
 # Every distribution in plugins/ and embodiments/ is a partflow plugin found through its entry points.
-packages=(-e ".[test]")
+packages=(-e ".[test,ray]")
+plugins=()
 for dir in plugins/*/ embodiments/*/; do
-  [ -f "$dir/pyproject.toml" ] && packages+=(-e "$dir")
+  [ -f "$dir/pyproject.toml" ] && packages+=(-e "$dir") && plugins+=("$(basename "$dir")")
 done
-echo "setup: installing partflow and its plugins into .venv"
-"${PIP[@]}" install -q -c constraints.txt "${packages[@]}"
-.venv/bin/partflow backends >/dev/null
-echo "setup: done ($(.venv/bin/partflow backends --json | .venv/bin/python -c 'import json,sys; d=json.load(sys.stdin); print(sum(len(v) for v in d["roles"].values()), "backends")'))"
+echo "setup: installing partflow[test,ray] and ${#plugins[@]} plugins (${plugins[*]}) into $VENV (pip log: $LOG)"
+pip_logged install -c constraints.txt "${packages[@]}"
+"$VENV/bin/partflow" backends >/dev/null
+echo "setup: done ($("$VENV/bin/partflow" backends --json | "$VENV/bin/python" -c 'import json,sys; d=json.load(sys.stdin); print(sum(len(v) for v in d["roles"].values()), "backends")'))"
