@@ -105,12 +105,12 @@ def cmd_record(args: argparse.Namespace) -> int:
     from partflow.errors import ConfigError
     from partflow.evaluation import parse_seeds
 
-    prepare_out_dir(args.out)
     seeds = parse_seeds(args.seeds)
     check_seeds(args.suite, seeds)  # before the (slow) suite is built
     for text in args.set:
         if parse_override(text)[0] != "suite":
             raise ConfigError(f"override {text!r}: partflow record takes only suite.key=value overrides")
+    prepare_out_dir(args.out)  # after the cheap checks: a refused command leaves no folder behind
     plugins = load_plugins()
     _print_failures(plugins)
     config = resolve_config({"suite": {"name": args.suite}}, plugins.registry, args.set, source="partflow record")
