@@ -10,7 +10,9 @@ shares the task with the most episodes left), so a scene is built about once per
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
 import secrets
 import shutil
 import tempfile
@@ -28,6 +30,8 @@ SOCKET_LIMIT = 107
 SOCKET_SUFFIX = 64
 """The most Ray appends to its temp dir for a socket: ``/session_2026-12-17_16-22-55_880967_<pid, up to 7
 digits>/sockets/plasma_store``."""
+ANSI = re.compile(r"\x1b\[[0-9;]*m")
+"""Ray colours the names in its messages; a PluginError's message is plain text."""
 OBJECT_STORE_BYTES = 128 * 2**20
 """A local Ray's shared-memory object store: records are a few kB, so the default (30% of RAM) would only be wasted."""
 
@@ -77,14 +81,18 @@ def _local_ray_environment() -> None:
 
 
 def _error_text(exc: BaseException) -> str:
-    """The actionable part of a Ray exception: the worker's own exception for a task error, else Ray's first line."""
-    from ray.exceptions import RayTaskError
+    """The actionable part of a Ray exception, without its traceback: the worker's own exception for a task error,
+    the exception line for an actor whose ``__init__`` failed, else the reason Ray gives for the death."""
+    from ray.exceptions import RayActorError, RayTaskError
 
     if isinstance(exc, RayTaskError) and isinstance(exc.cause, BaseException):
         return f"{type(exc.cause).__name__}: {exc.cause}"
+    lines = [line for line in ANSI.sub("", str(exc)).splitlines() if line.strip()]
+    if isinstance(exc, RayActorError) and exc.actor_init_failed and lines:
+        # the creation task's traceback ends with its exception; an import error here is a node without partflow
+        return f"the actor could not be created: {lines[-1].strip()} (is partflow installed alike on every Ray node?)"
     # an actor death reads "The actor died ...", tab-indented ids, then the reason (worker exit type, OOM ...)
-    lines = [line.strip() for line in str(exc).strip().splitlines() if line.strip() and not line.startswith("\t")]
-    return " ".join(lines) or type(exc).__name__
+    return " ".join(line.strip() for line in lines if line[0] != "\t") or type(exc).__name__
 
 
 class RayExecutor(Executor):
@@ -189,11 +197,14 @@ class RayExecutor(Executor):
     def close(self) -> None:
         """Cancel the episodes in flight, end the actors, and stop Ray if this executor started it (idempotent)."""
         ray = self._ray
+        # an actor that is already dead refuses both: nothing to end, and close() must not hide the error that ended it
         for ref in self._in_flight:
-            ray.cancel(ref, force=False)
+            with contextlib.suppress(ray.exceptions.RayError, ValueError):
+                ray.cancel(ref, force=False)
         self._in_flight.clear()
         for actor in self._actors:
-            ray.kill(actor)  # ends the actor's process, its scene and renderer with it
+            with contextlib.suppress(ray.exceptions.RayError, ValueError):
+                ray.kill(actor)  # ends the actor's process, its scene and renderer with it
         self._actors = []
         if self._started:
             ray.shutdown()

@@ -11,7 +11,7 @@ from pathlib import Path
 import metaworld  # noqa: F401
 import pytest
 import ray
-from ray.exceptions import ActorDiedError
+from ray.exceptions import ActorDiedError, RayTaskError
 
 from partflow.config import load_config_file, resolve_config
 from partflow.episodes import EpisodeKey
@@ -84,6 +84,12 @@ def test_a_worker_that_cannot_build_its_backends_is_a_plugin_error_naming_ray(tm
 
 def test_a_dead_actor_is_reported_by_its_reason_not_a_traceback():
     assert _error_text(ActorDiedError()) == "The actor died unexpectedly before finishing this task."
+    traceback = ('Traceback (most recent call last):\n  File "worker.py", line 1, in <module>\n    import partflow\n'
+                 "ModuleNotFoundError: No module named 'partflow'")
+    not_created = ActorDiedError(RayTaskError("_EpisodeActor.__init__", traceback, ModuleNotFoundError("partflow")))
+    text = _error_text(not_created)
+    assert text.startswith("the actor could not be created: ModuleNotFoundError: No module named 'partflow'")
+    assert "\x1b" not in text and "File " not in text
 
 
 def test_a_temp_dir_too_deep_for_unix_sockets_moves_to_a_short_one(tmp_path):
