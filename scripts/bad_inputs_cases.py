@@ -210,7 +210,7 @@ def pickle_not_run(tmp: Path) -> str | None:
 
 def results_variant(edit: Callable[[dict[str, Any]], Any] | None = None, text: str | None = None,
                     folder: str = "out") -> Setup:
-    """``{tmp}/<folder>/results.json``: the fixture eval's results edited by ``edit`` (or replaced by ``text``)."""
+    """``{tmp}/<folder>/results.json``: the fixture eval's results edited in place by ``edit`` (or ``text``)."""
     def setup(tmp: Path, paths: Paths) -> None:
         out = tmp / folder
         out.mkdir(parents=True)
@@ -219,8 +219,9 @@ def results_variant(edit: Callable[[dict[str, Any]], Any] | None = None, text: s
             (out / "results.json").write_text(text)
             return
         data = json.loads(source.read_text())
-        edited = edit(data) if edit else None
-        (out / "results.json").write_text(json.dumps(data if edited is None else edited, indent=1))
+        if edit:
+            edit(data)  # edits in place (what it returns, e.g. a popped value, is no results file)
+        (out / "results.json").write_text(json.dumps(data, indent=1))
     return setup
 
 
