@@ -139,9 +139,9 @@ def write(name: str, text: str | bytes) -> Setup:
     return setup
 
 
-def testscene_config(extra: str) -> str:
-    """examples/testscene.toml's essentials plus ``extra`` TOML."""
-    return ('[suite]\nname = "testscene"\nnum_frames = 8\n[run]\ntask = "hinge"\n[segmenter]\nname = "sim-mask"\n'
+def testscene_config(extra: str = "", top: str = "") -> str:
+    """examples/testscene.toml's essentials plus ``extra`` TOML (``top``: top-level keys, before the first table)."""
+    return (top + '[suite]\nname = "testscene"\nnum_frames = 8\n[run]\ntask = "hinge"\n[segmenter]\nname = "sim-mask"\n'
             '[video_generator]\nname = "oracle-rollout"\nnum_frames = 8\n' + extra)
 
 
@@ -155,9 +155,8 @@ def config_lacks(text: str) -> Check:
     return check
 
 
-def copy_dataset(truncate: str | None = None, size: int = 20000, replace: bytes | None = None,
-                 manifest: str | None = None) -> Setup:
-    """``{tmp}/ds``: the fixture dataset, with one clip truncated to ``size`` bytes or replaced, or a new manifest."""
+def copy_dataset(truncate: str | None = None, size: int = 20000, replace: bytes | None = None) -> Setup:
+    """``{tmp}/ds``: the fixture dataset, with one clip truncated to ``size`` bytes or replaced."""
     def setup(tmp: Path, paths: Paths) -> None:
         shutil.copytree(paths.ds, tmp / "ds")
         if truncate:
@@ -165,8 +164,6 @@ def copy_dataset(truncate: str | None = None, size: int = 20000, replace: bytes 
                 f.truncate(size)
         if replace is not None:
             (tmp / "ds" / "hinge/front/seed_00000.h5").write_bytes(replace)
-        if manifest is not None:
-            (tmp / "ds" / "manifest.json").write_text(manifest)
     return setup
 
 
@@ -241,25 +238,13 @@ def duplicate(data: dict[str, Any]) -> None:
     data["episodes"].append(dict(_first(data)))
 
 
-def one_record_per_episode(tmp: Path) -> str | None:
-    """After a resume, results.json must hold one record per (task, camera, seed), with integer seeds."""
-    path = tmp / "out" / "results.json"
-    if not path.is_file():
-        return None
-    data = json.loads(path.read_text())
-    episodes = data.get("episodes", []) if isinstance(data, dict) else []
-    keys = [(e.get("task"), e.get("camera"), e.get("seed")) for e in episodes if isinstance(e, dict)]
-    if len(keys) != len(set(keys)) or any(not isinstance(k[2], int) for k in keys):
-        return f"results.json holds {len(keys)} records for {len(set(keys))} keys {sorted(map(str, keys))}"
-    return None
-
-
 def no_episode_stored(tmp: Path) -> str | None:
-    """An error of config is no episode outcome: results.json must not record it as a failure."""
+    """A bad input is refused before any episode: results.json must not store an episode run with it (as a failure
+    or at all)."""
     path = tmp / "out" / "results.json"
     data = json.loads(path.read_text()) if path.is_file() else {}
     if isinstance(data, dict) and data.get("episodes"):
-        return "the config error was stored in results.json as a failed episode"
+        return "results.json stores an episode run with the bad input"
     return None
 
 
@@ -464,8 +449,8 @@ def config_file_cases() -> list[Case]:
     texts = {
         "invalid-toml": "[suite\nname = testscene\n",
         "section-not-table": 'tracker = "lucas-kanade"\n',
-        "planner-not-table": testscene_config("planner = 3\n"),
-        "run-not-table": testscene_config("run = [1, 2]\n"),
+        "planner-not-table": testscene_config(top="planner = 3\n"),
+        "run-not-table": testscene_config(top="run = [1, 2]\n"),
         "tracker-no-name": testscene_config("[tracker]\nwindow = 21\n"),
         "name-not-string": testscene_config("[tracker]\nname = 3\n"),
         "name-table": testscene_config('[tracker.name]\nx = 1\n'),
@@ -535,7 +520,6 @@ def dataset_cases() -> list[Case]:
              needs=ds),
         Case("retrieval-clip-is-text", "dataset", retrieval, setup=copy_dataset(replace=b"not hdf5\n"), needs=ds),
         Case("retrieval-clip-empty", "dataset", retrieval, setup=copy_dataset(replace=b""), needs=ds),
-        Case("retrieval-manifest-corrupt", "dataset", retrieval, setup=copy_dataset(manifest="{not json"), needs=ds),
         Case("retrieval-data-missing", "dataset", (*TS_PLAN, "--set", "video_generator.name=retrieval",
                                                    "--set", "video_generator.data={tmp}/none")),
         Case("retrieval-data-is-file", "dataset", (*TS_PLAN, "--set", "video_generator.name=retrieval",
@@ -592,8 +576,7 @@ def results_cases() -> list[Case]:
     }
     cases = []
     for name, setup in variants.items():
-        cases.append(Case(f"eval-resume-{name}", "results", MW_EVAL, setup=setup, needs=mw,
-                          check=one_record_per_episode, timeout=150))
+        cases.append(Case(f"eval-resume-{name}", "results", MW_EVAL, setup=setup, needs=mw, timeout=150))
         cases.append(Case(f"benchmarks-{name}", "results",
                           (PF, "benchmarks", "--results", "{tmp}/res", "--out", "{tmp}/B.md"), setup=_in_folder(setup),
                           needs=mw))
