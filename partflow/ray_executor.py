@@ -74,10 +74,13 @@ def _local_ray_environment() -> None:
     Ray's token authentication would otherwise write a new token into ~/.ray/auth_token; a token in the environment
     keeps the home folder untouched. Ray's C++ side caches the first token it reads, so it is made once per process
     (``setdefault``: a token or token file the user set wins). Usage statistics stay off: nothing here reports home.
+    Ray runs its workers at niceness 15, which on a shared machine puts every episode behind the other users'
+    processes (the local pool runs at 0): its workers here run at 0 too.
     """
     if "RAY_AUTH_TOKEN_PATH" not in os.environ:
         os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    os.environ.setdefault("RAY_worker_niceness", "0")
 
 
 def _error_text(exc: BaseException) -> str:

@@ -67,6 +67,8 @@ def test_a_worker_that_cannot_build_its_backends_is_a_plugin_error_naming_ray(tm
     (init,) = inits
     assert init["num_cpus"] == 1 and init["include_dashboard"] is False and init["log_to_driver"] is False
     assert Path(init["_temp_dir"]) == executor.temp_dir
+    niceness = ray.remote(num_cpus=0)(lambda: os.nice(0))  # no CPU: the actor holds the only one
+    assert ray.get(niceness.remote()) == 0, "Ray's workers run at the local pool's priority, not Ray's nice 15"
     try:
         with executor, pytest.raises(PluginError) as failure:
             list(executor.run([EpisodeKey("door-open", "corner", 0)], 1))
