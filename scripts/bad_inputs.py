@@ -64,12 +64,14 @@ class Outcome:
     without_exit_noise: str = ""
     """The class once "Exception ignored in ..." blocks (a __del__ failing at interpreter exit) are left out: what
     the command itself did with the input."""
+    last_stderr_without_exit_noise: str = ""
 
     def to_dict(self) -> dict:
         return {"id": self.id, "group": self.group, "command": self.command, "expected": self.expected,
                 "class": self.cls, "exit_code": self.exit_code, "last_stderr_line": self.last_stderr,
                 "check": self.reason, "seconds": round(self.seconds, 1),
-                "class_without_exit_noise": self.without_exit_noise}
+                "class_without_exit_noise": self.without_exit_noise,
+                "last_stderr_line_without_exit_noise": self.last_stderr_without_exit_noise}
 
 
 def tree_pythonpath(tree: Path) -> list[str]:
@@ -166,9 +168,10 @@ class Battery:
         except Exception as exc:  # noqa: BLE001 - an output the check cannot read is itself a wrong output
             reason = f"the check could not read the outputs ({type(exc).__name__}: {exc})"
         cls = classify(case, code, stderr, timed_out, reason)
-        core = classify(case, code, EXIT_NOISE.sub("", stderr), timed_out, reason)
+        quiet = EXIT_NOISE.sub("", stderr)
+        core = classify(case, code, quiet, timed_out, reason)
         return Outcome(case.id, case.group, argv, case.expected, cls, code, last_line(stderr), reason or "",
-                       time.perf_counter() - start, core)
+                       time.perf_counter() - start, core, last_line(quiet))
 
 
 def load_cases(cwd: Path) -> list[Case]:
@@ -213,11 +216,11 @@ def write_report(out: Path, outcomes: list[Outcome], meta: dict) -> None:
                   "would be: " + ", ".join(f"{n} {c}" for c, n in noise.most_common()) + " (column *without exit "
                   "noise* below)."]
     lines += ["", "## Cases not handled", "",
-              "| case | class | without exit noise | exit | last stderr line (or the check that failed) |",
+              "| case | class | without exit noise | exit | the check that failed; last stderr line (without exit noise) |",
               "|---|---|---|---:|---|"]
     for o in outcomes:
         if o.cls not in GOOD:
-            text = (o.reason + "; " if o.reason else "") + o.last_stderr
+            text = (o.reason + "; " if o.reason else "") + (o.last_stderr_without_exit_noise or o.last_stderr)
             text = text.replace("|", "\\|").replace("\n", " ")
             code = "" if o.exit_code is None else o.exit_code
             lines.append(f"| `{o.id}` | {o.cls} | {o.without_exit_noise} | {code} | {text[:300]} |")
