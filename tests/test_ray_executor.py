@@ -64,20 +64,21 @@ def test_a_worker_that_cannot_build_its_backends_is_a_plugin_error_naming_ray(tm
     monkeypatch.setattr(ray, "init", lambda **kwargs: inits.append(kwargs) or real_init(**kwargs))
     deep = tmp_path / "out" / ".ray"  # too deep for Ray's sockets: the executor moves to a short folder under /tmp
     executor = RayExecutor({"suite": {"name": "no-such-suite"}}, [], 1, None, deep)
-    (init,) = inits
-    assert init["num_cpus"] == 1 and init["include_dashboard"] is False and init["log_to_driver"] is False
-    assert Path(init["_temp_dir"]) == executor.temp_dir
-    niceness = ray.remote(num_cpus=0)(lambda: os.nice(0))  # no CPU: the actor holds the only one
-    assert ray.get(niceness.remote()) == 0, "Ray's workers run at the local pool's priority, not Ray's nice 15"
     try:
-        with executor, pytest.raises(PluginError) as failure:
-            list(executor.run([EpisodeKey("door-open", "corner", 0)], 1))
+        with executor:
+            (init,) = inits
+            assert init["num_cpus"] == 1 and init["include_dashboard"] is False and init["log_to_driver"] is False
+            assert Path(init["_temp_dir"]) == executor.temp_dir
+            niceness = ray.remote(num_cpus=0)(lambda: os.nice(0))  # no CPU: the actor holds the only one
+            assert ray.get(niceness.remote()) == 0, "Ray's workers run at the local pool's priority, not Ray's nice 15"
+            with pytest.raises(PluginError) as failure:
+                list(executor.run([EpisodeKey("door-open", "corner", 0)], 1))
         message = str(failure.value)
         assert message.startswith("Ray worker 0 raised while running door-open / corner / seed 0: UnknownBackendError")
         assert "no-such-suite" in message and "Traceback" not in message
         assert f"logs are under {executor.temp_dir}" in message and executor.temp_dir.is_dir(), "logs are kept"
         assert len(os.fsencode(executor.temp_dir)) + SOCKET_SUFFIX <= SOCKET_LIMIT and not deep.exists()
-    finally:
+    finally:  # the executor closed (Ray stopped) on the way out of the with block, even when an assertion failed
         shutil.rmtree(executor.temp_dir, ignore_errors=True)
     assert not ray.is_initialized()
     assert not (home / ".ray").exists()
