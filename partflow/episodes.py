@@ -6,6 +6,8 @@ Every executor of ``partflow eval`` (in-process, the local process pool, Ray) ru
 
 from __future__ import annotations
 
+import ctypes
+import gc
 import os
 from dataclasses import dataclass
 from typing import Any
@@ -31,6 +33,22 @@ def limit_threads(threads: int | None) -> None:
     if threads is not None:
         for name in THREAD_VARIABLES:
             os.environ.setdefault(name, str(threads))
+
+
+def release_memory() -> None:
+    """Collect garbage and hand freed heap back to the OS (glibc's ``malloc_trim``; a no-op elsewhere).
+
+    A closed simulator scene frees its memory inside the process, but glibc keeps the freed pages: without the trim a
+    worker's resident memory still creeps up task after task (measured by ``scripts/eval_memory.py``).
+    """
+    gc.collect()
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    trim = getattr(libc, "malloc_trim", None)
+    if trim is not None:
+        trim(0)
 
 
 def current_rss_mb() -> float | None:
@@ -102,3 +120,5 @@ class EpisodeRunner:
         scene, self._scene, self._task = self._scene, None, None
         if scene is not None:
             scene.close()
+            del scene
+            release_memory()
