@@ -200,11 +200,9 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
 
 
-def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: list[str] | None = None,
-                   source: str = "") -> ResolvedConfig:
-    """Apply overrides to the raw TOML dict, then validate every section against the registry."""
+def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """A copy of the raw TOML dict with each ``section.key=value`` override set (nested keys set kept tables)."""
     data = copy.deepcopy(raw)
-    overrides = list(overrides or [])
     for text in overrides:
         section, key, value = parse_override(text)
         if section not in SECTIONS:
@@ -216,51 +214,56 @@ def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: li
             if not isinstance(table, dict):
                 raise ConfigError(f"override {text!r}: '{p}' is not a table")
         table[leaf] = value
+    return data
 
+
+def _resolve_role(role: str, section: Any, registry: BackendRegistry) -> tuple[BackendChoice, dict[str, Any]]:
+    """The selected backend of one role's table, and the validated parameters of the tables kept for the others."""
+    if not isinstance(section, dict):
+        raise ConfigError(f"[{role}] must be a table with a 'name' key")
+    if "name" not in section:
+        raise ConfigError(f"[{role}] has no 'name'; known {role} backends: {', '.join(registry.names(role)) or '(none)'}")
+    name = section["name"]
+    spec = registry.get(role, name)
+    direct = {k: v for k, v in section.items() if k != "name" and not isinstance(v, dict)}
+    kept = {k: v for k, v in section.items() if isinstance(v, dict)}
+    for other in kept:
+        if not registry.accepts(role, other):
+            raise ConfigError(f"[{role}.{other}]: '{other}' is not a known {role} backend; known: "
+                              f"{', '.join(registry.names(role))}")
+    try:
+        params = build_params(f"{role} '{name}'", spec.params, {**kept.get(name, {}), **direct})
+    except ConfigError as exc:
+        if set(direct) - set(param_fields(spec.params)):
+            raise ConfigError(f"{exc} (keys set directly under [{role}] belong to the selected backend; keep each "
+                              f"backend's parameters under [{role}.<name>] so that --set {role}.name=... can switch "
+                              "backends)") from exc
+        raise
+    kept_params = {}
+    for other, other_values in kept.items():
+        if other != name:  # validated like the selected backend, so a typo is caught before it is needed
+            try:
+                kept_params[other] = build_params(f"{role} '{other}'", registry.get(role, other).params, other_values)
+            except ConfigError as exc:
+                raise ConfigError(f"{exc} (in the table [{role}.{other}] kept for --set {role}.name={other})") from exc
+    return BackendChoice(role, name, params, spec.oracle, spec.provenance), kept_params
+
+
+def resolve_config(raw: dict[str, Any], registry: BackendRegistry, overrides: list[str] | None = None,
+                   source: str = "") -> ResolvedConfig:
+    """Apply overrides to the raw TOML dict, then validate every section against the registry."""
+    overrides = list(overrides or [])
+    data = apply_overrides(raw, overrides)
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise ConfigError(f"unknown config section(s) {', '.join(unknown)}; valid sections: {', '.join(SECTIONS)}")
-
     backends: dict[str, BackendChoice] = {}
     kept_tables: dict[str, dict[str, Any]] = {}
     for role in ROLES:
-        if role not in data:
-            continue
-        section = data[role]
-        if not isinstance(section, dict):
-            raise ConfigError(f"[{role}] must be a table with a 'name' key")
-        if "name" not in section:
-            raise ConfigError(f"[{role}] has no 'name'; known {role} backends: {', '.join(registry.names(role)) or '(none)'}")
-        name = section["name"]
-        spec = registry.get(role, name)
-        direct = {k: v for k, v in section.items() if k != "name" and not isinstance(v, dict)}
-        kept = {k: v for k, v in section.items() if isinstance(v, dict)}
-        for other in kept:
-            if not registry.accepts(role, other):
-                raise ConfigError(f"[{role}.{other}]: '{other}' is not a known {role} backend; known: "
-                                  f"{', '.join(registry.names(role))}")
-        values = {**kept.get(name, {}), **direct}
-        try:
-            params = build_params(f"{role} '{name}'", spec.params, values)
-        except ConfigError as exc:
-            if set(direct) - set(param_fields(spec.params)):
-                raise ConfigError(f"{exc} (keys set directly under [{role}] belong to the selected backend; keep each "
-                                  f"backend's parameters under [{role}.<name>] so that --set {role}.name=... can switch "
-                                  "backends)") from exc
-            raise
-        kept_params = {}
-        for other, other_values in kept.items():
-            if other != name:  # validated like the selected backend, so a typo is caught before it is needed
-                try:
-                    kept_params[other] = build_params(f"{role} '{other}'", registry.get(role, other).params,
-                                                      other_values)
-                except ConfigError as exc:
-                    raise ConfigError(f"{exc} (in the table [{role}.{other}] kept for --set {role}.name={other})") \
-                        from exc
-        if kept_params:
-            kept_tables[role] = kept_params
-        backends[role] = BackendChoice(role, name, params, spec.oracle, spec.provenance)
-
+        if role in data:
+            backends[role], kept = _resolve_role(role, data[role], registry)
+            if kept:
+                kept_tables[role] = kept
     options = {}
     for section, cls in OPTION_SECTIONS.items():
         values = data.get(section, {})
