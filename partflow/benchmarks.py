@@ -7,13 +7,15 @@ Nothing in it is typed by hand: every number of ours comes from an episode recor
 from __future__ import annotations
 
 import json
+import sys
 from collections import Counter
 from pathlib import Path
 
 from partflow.config import atomic_write_text
-from partflow.evaluation import load_results, ordered_tasks, summarise
+from partflow.evaluation import ordered_tasks, summarise
 from partflow.formatting import number, percent
 from partflow.references import REFERENCES_BY_SUITE
+from partflow.results import check_records, load_results
 
 HEADER = """# Benchmarks
 
@@ -29,6 +31,10 @@ def render(results_dir: Path, out: Path) -> str:
     by_suite: dict[str, list[tuple[str, dict, dict]]] = {}
     for run in runs:
         data = load_results(run / "results.json")
+        checked = check_records(data["episodes"])
+        for message in checked.dropped:
+            print(f"warning: {run / 'results.json'}: left out {message}", file=sys.stderr)
+        data = {**data, "episodes": checked.episodes}
         by_suite.setdefault(data.get("suite", "?"), []).append((run.name, data, summarise(data["episodes"])))
     lines = [HEADER.format(results=results_dir, out=out)]
     if not runs:

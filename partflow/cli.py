@@ -224,8 +224,18 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_benchmarks(args: argparse.Namespace) -> int:
     from partflow.benchmarks import write_benchmarks
+    from partflow.errors import ConfigError
 
-    path = write_benchmarks(Path(args.results), Path(args.out))
+    out, results = Path(args.out), Path(args.results)
+    if out.is_dir():
+        raise ConfigError(f"--out {out} is a directory; pass the markdown file to write, e.g. --out BENCHMARKS.md")
+    blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise ConfigError(f"--out {out} lies under {blocking}, which is a file, not a directory")
+    prepare_out_dir(out.parent)
+    if not results.is_dir():
+        raise ConfigError(f"--results {results} is not a directory of partflow eval output folders")
+    path = write_benchmarks(results, out)
     print(f"wrote {path} from {args.results}/*/results.json")
     return 0
 

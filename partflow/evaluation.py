@@ -19,15 +19,20 @@ from partflow.episodes import EpisodeKey
 from partflow.errors import ConfigError, EpisodeError
 from partflow.executors import EXECUTORS, Executor, InProcessExecutor, LocalPoolExecutor
 from partflow.guard import running
+from partflow.params import SEED_MAX
 from partflow.results import check_records, episode_status, load_results
 from partflow.session import Backends
+
+MAX_SEEDS = 100_000
+"""The most seeds one command takes (the paper's protocol uses 25)."""
 
 PERCEPTION_EXCLUDED = ("generate", "execute")
 """Stages outside the 'planning overhead' budget: video generation and execution."""
 
 
 def parse_seeds(text: str) -> list[int]:
-    """'0-24' -> 0..24; '0,3,5-7' -> [0, 3, 5, 6, 7]."""
+    """'0-24' -> 0..24; '0,3,5-7' -> [0, 3, 5, 6, 7]. Seeds are 32-bit (the simulators' limit), at most
+    ``MAX_SEEDS`` of them, checked before a range is expanded."""
     seeds: list[int] = []
     for part in text.split(","):
         part = part.strip()
@@ -38,9 +43,17 @@ def parse_seeds(text: str) -> list[int]:
                 lo, hi = (int(x) for x in part.split("-", 1))
                 if hi < lo:
                     raise ValueError
+                if hi > SEED_MAX or hi - lo + 1 + len(seeds) > MAX_SEEDS:
+                    raise ConfigError(f"bad seed list {text!r}: seeds go up to {SEED_MAX}, at most {MAX_SEEDS} of "
+                                      "them in one command")
                 seeds.extend(range(lo, hi + 1))
             else:
                 seeds.append(int(part))
+                if seeds[-1] > SEED_MAX or len(seeds) > MAX_SEEDS:
+                    raise ConfigError(f"bad seed list {text!r}: seeds go up to {SEED_MAX}, at most {MAX_SEEDS} of "
+                                      "them in one command")
+        except ConfigError:
+            raise
         except ValueError:
             raise ConfigError(f"bad seed list {text!r}: use e.g. 0-24 or 0,3,5-7") from None
     if not seeds or min(seeds) < 0:

@@ -30,7 +30,7 @@ from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidF
 class PlannerOptions:
     """The ``[planner]`` section of a config."""
 
-    num_queries: int = count(300, minimum=3)
+    num_queries: int = count(300, minimum=3, hi=100_000)
     """Query pixels sampled on the tracked part region of frame 0."""
     query_edge_margin_px: int = nonnegative(2, hi=1000)
     """Queries are kept this far from the region's boundary and from depth edges (their depth is unreliable)."""

@@ -11,7 +11,9 @@ API, in its own scratch folder, with a timeout. Classes:
 * ``silent``: exit 0 although the input is bad, or the case's own check of the outputs failed;
 * ``timeout``: the case ran past its timeout;
 * ``crash``: exit code != 0 without a named error or a traceback (a signal, a bare message);
-* for the valid inputs of the battery: ``ok`` (accepted, outputs right) or ``refused-valid``.
+* for the valid inputs of the battery: ``ok`` (accepted, outputs right) or ``refused-valid``;
+* for a broken record of a results file (``expected="repair"``) a named error, or ``repaired``: exit 0 with a warning
+  that names the dropped record, and the case's check of the repaired outputs passes.
 
 ``--before-tree DIR`` tests another checkout of partflow with this venv: DIR and each DIR/plugins/* and
 DIR/embodiments/* folder go first on PYTHONPATH (the venv's editable installs point at /work/main), for this process
@@ -44,8 +46,10 @@ BROKEN = ("Traceback", "Exception ignored")
 EXIT_NOISE = re.compile(r"^Exception ignored in: .*\n(?:Traceback \(most recent call last\):\n(?:[ \t].*\n)*)?"
                         r"(?:\S.*\n?)?", re.MULTILINE)
 """One "Exception ignored in: ..." block: its header, its traceback and the exception's line."""
-GOOD = ("named", "ok")
-CLASSES = ("named", "ok", "traceback", "silent", "timeout", "crash", "refused-valid")
+REPAIRED = re.compile(r"^warning: .*(dropped|left out) record", re.MULTILINE)
+"""The warning of a command that repaired a bad results file: it says which record it dropped and why."""
+GOOD = ("named", "repaired", "ok")
+CLASSES = ("named", "repaired", "ok", "traceback", "silent", "timeout", "crash", "refused-valid")
 
 
 @dataclass
@@ -102,6 +106,8 @@ def classify(case: Case, code: int | None, stderr: str, timed_out: bool, reason:
         if code == 0:
             return "silent" if reason else "ok"
         return "refused-valid"
+    if case.expected == "repair" and code == 0:
+        return "repaired" if not reason and REPAIRED.search(stderr) else "silent"
     if reason:
         return "silent"
     if code == 0:
@@ -200,7 +206,8 @@ def write_report(out: Path, outcomes: list[Outcome], meta: dict) -> None:
     lines = [f"# Bad-input battery: {meta['tree']}", "",
              f"`{meta['command']}`", "",
              f"{len(outcomes)} cases in {meta['wall_s']:.0f} s: **{good} handled** ({counts['named']} named errors, "
-             f"{counts['ok']} valid inputs accepted), **{len(outcomes) - good} not** "
+             f"{counts['repaired']} repaired with a warning, {counts['ok']} valid inputs accepted), "
+             f"**{len(outcomes) - good} not** "
              f"({', '.join(f'{counts[c]} {c}' for c in CLASSES if c not in GOOD)}).", "",
              "| group | cases | " + " | ".join(CLASSES) + " |", "|---|---:|" + "---:|" * len(CLASSES)]
     groups = sorted({o.group for o in outcomes}, key=[o.group for o in outcomes].index)

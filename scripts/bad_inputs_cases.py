@@ -58,7 +58,7 @@ class Case:
     id: str
     group: str
     argv: tuple[str, ...]
-    expected: Literal["error", "valid"] = "error"
+    expected: Literal["error", "valid", "repair"] = "error"
     setup: Setup | None = None
     check: Check | None = None
     needs: tuple[str, ...] = ()
@@ -246,6 +246,26 @@ def no_episode_stored(tmp: Path) -> str | None:
     if isinstance(data, dict) and data.get("episodes"):
         return "results.json stores an episode run with the bad input"
     return None
+
+
+def results_whole(tmp: Path) -> str | None:
+    """A repaired resume: results.json again holds exactly the fixture's one episode, every record well formed."""
+    path = tmp / "out" / "results.json"
+    try:
+        episodes = json.loads(path.read_text())["episodes"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return f"results.json unreadable after the resume: {exc}"
+    fields = {"task": str, "camera": str, "seed": int, "success": bool}
+    bad = [e for e in episodes if not isinstance(e, dict)
+           or any(type(e.get(k)) is not t for k, t in fields.items())]
+    if bad or len(episodes) != 1:
+        return f"results.json holds {len(episodes)} episodes ({len(bad)} malformed) after the resume, expected 1"
+    return None
+
+
+def benchmarks_written(tmp: Path) -> str | None:
+    """A repaired benchmarks run: the markdown was written."""
+    return None if (tmp / "B.md").is_file() else "B.md was not written"
 
 
 def clips_written(count: int) -> Check:
@@ -574,12 +594,17 @@ def results_cases() -> list[Case]:
         "episodes-not-list": results_variant(lambda d: d.__setitem__("episodes", {"a": 1})),
         "record-not-object": results_variant(lambda d: d["episodes"].__setitem__(0, 3)),
     }
+    repairable = {"missing-task", "missing-success", "seed-string", "success-string", "duplicate-records",
+                  "record-not-object"}
     cases = []
     for name, setup in variants.items():
-        cases.append(Case(f"eval-resume-{name}", "results", MW_EVAL, setup=setup, needs=mw, timeout=150))
+        expected = "repair" if name in repairable else "error"
+        cases.append(Case(f"eval-resume-{name}", "results", MW_EVAL, expected=expected, setup=setup, needs=mw,
+                          check=results_whole if expected == "repair" else None, timeout=150))
         cases.append(Case(f"benchmarks-{name}", "results",
-                          (PF, "benchmarks", "--results", "{tmp}/res", "--out", "{tmp}/B.md"), setup=_in_folder(setup),
-                          needs=mw))
+                          (PF, "benchmarks", "--results", "{tmp}/res", "--out", "{tmp}/B.md"), expected=expected,
+                          setup=_in_folder(setup), needs=mw,
+                          check=benchmarks_written if expected == "repair" else None))
     cases.append(Case("eval-planner-seed-neg", "results", (*MW_EVAL, "--set", "planner.seed=-4"),
                       check=no_episode_stored, timeout=150,
                       note="must exit non-zero, not store a failed episode"))

@@ -102,3 +102,47 @@ def test_record_memory_estimate():
     with pytest.raises(ConfigError, match=r"use --frames \d+ or fewer"):
         dataset.check_record_memory(100_000, params, available=2**34)
     assert dataset.available_memory_bytes() > 0
+
+
+@pytest.mark.parametrize("seeds", ["0-100000000000", "4294967296", "0-4294967296"])
+def test_a_seed_list_too_long_or_beyond_32_bits_is_refused_before_it_is_expanded(seeds, tmp_path, capsys):
+    rc = main(["eval", "--config", TESTSCENE, "--seeds", seeds, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "ConfigError: bad seed list" in err and "at most 100000" in err, err
+
+
+def test_the_planner_refuses_a_query_count_it_could_not_sample(tmp_path, capsys):
+    rc = main(["plan", "--config", TESTSCENE, "--set", "planner.num_queries=1000000000000", "--out", str(tmp_path)])
+    assert rc == 2 and "ConfigError: planner.num_queries" in capsys.readouterr().err
+
+
+def test_a_train_config_that_is_not_utf8_is_a_named_error(tmp_path, capsys):
+    config = tmp_path / "train.toml"
+    config.write_bytes(b'[video_generator]\nname = "regression"\n# \xff\xfe\n')
+    rc = main(["train", "--config", str(config), "--data", str(tmp_path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "ConfigError" in err and "UTF-8" in err and "Traceback" not in err, err
+
+
+def _results(folder: Path, episodes: list) -> None:
+    import json
+
+    folder.mkdir(parents=True)
+    (folder / "results.json").write_text(json.dumps({"suite": "metaworld", "oracles": [], "episodes": episodes}))
+
+
+def test_benchmarks_leaves_out_broken_records_with_a_warning(tmp_path, capsys):
+    good = {"task": "door-open", "camera": "corner", "seed": 0, "success": True, "replans": 0, "steps": 50}
+    _results(tmp_path / "res" / "run", [good, {**good, "seed": "1"}, dict(good), {"camera": "corner"}, 3])
+    rc = main(["benchmarks", "--results", str(tmp_path / "res"), "--out", str(tmp_path / "B.md")])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert err.count("left out record") == 4 and "duplicate" in err and "not an integer" in err
+    assert "| 1 (1-1) |" in (tmp_path / "B.md").read_text(), "only the one good record is counted"
+
+
+def test_benchmarks_refuses_an_out_under_a_file(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    _results(tmp_path / "res" / "run", [])
+    rc = main(["benchmarks", "--results", str(tmp_path / "res"), "--out", str(tmp_path / "file" / "B.md")])
+    assert rc == 2 and "which is a file" in capsys.readouterr().err

@@ -39,7 +39,6 @@ or a bare ``key=value`` for a key of ``[model]`` or ``[train]`` (``size=32``); v
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -178,14 +177,9 @@ def resolve_train_config(raw: dict[str, Any], overrides: list[str] | None = None
 
 def load_train_config(path: str | Path, overrides: list[str] | None = None, steps: int | None = None) -> TrainConfig:
     """Read the TOML file at ``path`` and resolve it (see :func:`resolve_train_config`)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
-    return resolve_train_config(raw, overrides, steps, source=str(path))
+    from partflow.config import load_config_file  # the run configs' reader: the same named errors for bad files
+
+    return resolve_train_config(load_config_file(path), overrides, steps, source=str(path))
 
 
 def dump_train_config(config: TrainConfig) -> str:
