@@ -62,11 +62,10 @@ class EpisodeResult:
 
 def describe_error(exc: BaseException) -> dict[str, str]:
     """What a results record keeps of an error: who raised it (when a backend did), its type, message and traceback."""
-    cause = exc.cause if isinstance(exc, BackendError) else exc
-    return {"role": exc.role if isinstance(exc, BackendError) else "",
-            "backend": exc.backend if isinstance(exc, BackendError) else "",
-            "distribution": exc.distribution if isinstance(exc, BackendError) else "",
-            "type": type(cause).__name__, "message": str(exc),
+    named = isinstance(exc, BackendError)
+    cause = exc.cause if named else exc
+    return {"role": exc.role if named else "", "backend": exc.backend if named else "",
+            "distribution": exc.distribution if named else "", "type": type(cause).__name__, "message": str(exc),
             "traceback": "".join(traceback.format_exception(cause, limit=-6))}
 
 

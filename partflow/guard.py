@@ -22,14 +22,13 @@ def running(backend: Backend) -> Iterator[None]:
     except BackendError:
         raise  # already named (a backend calling another one)
     except Exception as exc:  # noqa: BLE001 - every exception a backend raises is named, then sorted by type
-        if is_planning_outcome(exc) and not str(exc).startswith(backend.label):
-            try:
-                named = type(exc)(f"{backend.label}: {exc}")
-            except Exception:  # noqa: BLE001 - an outcome type with another constructor keeps its own message
-                raise exc from None
-            raise named from exc
-        if is_planning_outcome(exc):
+        if not is_planning_outcome(exc):
+            raise BackendError(backend.role, backend.backend_name or type(backend).__name__,
+                               backend.backend_distribution, exc) from exc
+        if str(exc).startswith(backend.label):
             raise
-        role, _, _ = backend.label.partition(" ")
-        raise BackendError(backend.role or role, backend.backend_name or type(backend).__name__,
-                           backend.backend_distribution, exc) from exc
+        try:
+            named = type(exc)(f"{backend.label}: {exc}")
+        except Exception:  # noqa: BLE001 - an outcome type with another constructor keeps its own message
+            raise exc from None
+        raise named from exc
