@@ -39,7 +39,23 @@ def cmd_backends(args: argparse.Namespace) -> int:
             tag = " [ORACLE]" if b["oracle"] else ""
             source = " ".join(x for x in (b["distribution"] or b["plugin"], b["version"]) if x)
             print(f"  {b['use']:<{width}}{tag:<9} from {source}: {b['description']}")
+            if b["runs_on"]:
+                verb = "runs on" if role == "embodiment" else "robots meet its scenes in"
+                print(f"  {'':<{width}}{'':<9} {verb}: {', '.join(b['runs_on'])}")
+    _print_pairings(listing)
     return 0
+
+
+def _print_pairings(listing: dict) -> None:
+    """Which embodiment runs in which suite, and on which simulator (the supports both sides declare)."""
+    suites = [(s["use"], set(s["runs_on"])) for s in listing.get("suite", []) if s["runs_on"]]
+    rows = [(e["use"], set(e["runs_on"])) for e in listing.get("embodiment", [])]
+    if not suites or not rows:
+        return
+    print("where embodiments run (embodiment x suite: simulators):")
+    for name, supports in rows:
+        cells = [f"{suite}: {', '.join(sorted(supports & offered)) or '-'}" for suite, offered in suites]
+        print(f"  {name}: " + "; ".join(cells))
 
 
 def _open_episode(args: argparse.Namespace):
@@ -142,7 +158,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     recorder = ExecutionRecorder(scene, camera, every=args.film_every)
     try:
         result = run_episode(backends, config, scene, task, camera, config.run.seed, max_replans=args.max_replans,
-                             on_plan=lambda k, plan: save_plan_figure(plan, out / f"plan_{k}.png",
+                             on_step=recorder.on_step, on_plan=lambda k, plan: save_plan_figure(plan, out / f"plan_{k}.png",
                                                                      title=f"{task} / {camera} / seed {config.run.seed}"
                                                                            f": plan {k}"))
         film = recorder.save(out / "execution.png", title=f"{task} / {camera} / seed {config.run.seed}: "

@@ -16,9 +16,11 @@ from typing import Any, Literal
 
 from partflow.config import ResolvedConfig
 from partflow.errors import BackendError, ConfigError, is_planning_outcome
+from partflow.execution import ExecutionOutcome, ExecutionPolicy
 from partflow.guard import running
 from partflow.interfaces import Scene
 from partflow.planner import PlannerOptions
+from partflow.reach import Reach
 from partflow.session import Backends
 from partflow.types import Plan
 
@@ -71,14 +73,25 @@ def describe_error(exc: BaseException) -> dict[str, str]:
 
 def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: str, camera: str, seed: int,
                 max_replans: int = 10, max_steps: int | None = None,
-                on_plan: Callable[[int, Plan], None] | None = None) -> EpisodeResult:
-    """Run one closed-loop episode of ``task`` on ``scene``, already reset with ``seed``; ``on_plan(attempt, plan)``
-    is called with every plan before it is executed (for pictures)."""
+                on_plan: Callable[[int, Plan], None] | None = None,
+                on_step: Callable[[int], None] | None = None) -> EpisodeResult:
+    """Run one closed-loop episode of ``task`` on ``scene``, already reset with ``seed`` and holding the
+    embodiment's robot; ``on_plan(attempt, plan)`` is called with every plan before it is executed, ``on_step(n)``
+    after every control step (for pictures)."""
     if backends.embodiment is None:
         raise ConfigError("closed-loop execution needs an [embodiment] in the config")
-    cap = max_steps if max_steps is not None else int(getattr(scene, "max_steps", 500))
+    cap = max_steps if max_steps is not None else scene.max_steps
     start = time.perf_counter()
     backends.bind_scene(scene)
+    with running(backends.suite):
+        driver = scene.driver
+        placement = driver.placement()
+    reach = Reach(backends.embodiment, placement)
+    with running(backends.embodiment):
+        profile = backends.embodiment.execution_profile()
+        max_width = backends.embodiment.gripper_model().max_width
+    policy = ExecutionPolicy(driver, reach, profile, max_width, judge=scene.success,
+                             motion_planner=backends.motion_planner, on_step=on_step)
     steps = 0
     success = False
     totals: dict[str, float] = {}
@@ -86,18 +99,17 @@ def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: 
     attempts: list[dict[str, Any]] = []
     for attempt in range(max_replans + 1):
         # a fresh seed per attempt: a replan from the same state draws other query points and RANSAC samples
-        failed_grasps = sum(a.get("outcome") in ("stalled", "unreachable") for a in attempts)
+        failed_grasps = sum(ExecutionOutcome(a["outcome"]).grasp_failed for a in attempts if "outcome" in a)
         timings: dict[str, float] = {}
         record: dict[str, Any] = {"attempt": attempt}
         attempts.append(record)
         plan_timings.append(timings)
         try:
-            options = PlannerOptions(**{**asdict(config.planner), "seed": config.planner.seed + attempt,
-                                        "grasp_rank_offset": config.planner.grasp_rank_offset + failed_grasps})
+            options = PlannerOptions(**{**asdict(config.planner), "seed": config.planner.seed + attempt})
             planner = backends.planner(config, options)
             with running(backends.suite):
                 observation = scene.observe(camera)
-            plan: Plan = planner.plan(observation, scene.task)
+            plan: Plan = planner.plan(observation, scene.task, placement=placement, grasp_rank_offset=failed_grasps)
             timings.update(plan.timings)
             if on_plan is not None:
                 try:
@@ -106,11 +118,13 @@ def run_episode(backends: Backends, config: ResolvedConfig, scene: Scene, task: 
                     record["on_plan_error"] = f"{type(exc).__name__}: {exc}"
             record.update(reliable=plan.reliable, warnings=plan.warnings[:5], grasp_kind=plan.grasp and plan.grasp.kind)
             t0 = time.perf_counter()
-            with running(backends.embodiment):
-                result = backends.embodiment.execute(scene, plan, cap - steps)
+            with running(backends.embodiment):  # the embodiment's driver, under the one execution policy
+                result = policy.execute(plan, cap - steps)
             timings["execute"] = time.perf_counter() - t0
+            if result.transit is not None:
+                timings["transit"] = result.transit.planning_s
             steps += result.steps
-            record.update(steps=result.steps, outcome=result.reason, **result.details)
+            record.update(result.to_record())
             with running(backends.suite):
                 success = result.success or scene.success()
         except Exception as exc:  # noqa: BLE001 - sorted by type: an outcome is a failure, anything else an error

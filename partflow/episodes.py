@@ -88,7 +88,7 @@ class EpisodeRunner:
         """The scene of ``task``: the open one when it is the same task, else the previous is closed and a new made."""
         if self._task != task:
             self.close()
-            self._scene = self.backends.suite.make_scene(task)
+            self._scene = self.backends.suite.make_scene(task, self.backends.embodiment)
             self._task = task
         return self._scene
 

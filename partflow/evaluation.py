@@ -26,7 +26,8 @@ from partflow.session import Backends
 MAX_SEEDS = 100_000
 """The most seeds one command takes (the paper's protocol uses 25)."""
 
-PERCEPTION_EXCLUDED = ("generate", "execute")
+PERCEPTION_EXCLUDED = ("generate", "execute", "transit")
+"""Stages left out of the planning overhead: generation and execution, and transit planning (reported on its own)."""
 """Stages outside the 'planning overhead' budget: video generation and execution."""
 
 
@@ -152,6 +153,7 @@ def evaluate(config: ResolvedConfig, raw_config: dict[str, Any], tasks: Sequence
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     backends = build_backends(config, load_plugins().registry)
+    backends.check_pairing()  # an embodiment that cannot run in this suite fails here, before any episode
     tasks, cameras = _episode_axes(backends, tasks, cameras)
     episodes = _previous_episodes(out_dir / "results.json", config)
     done = {_key(e) for e in episodes if episode_status(e) != "error"}
@@ -241,7 +243,8 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     stages = sorted({k for p in plans for k in p})
     median_stage = {s: statistics.median([p[s] for p in plans if s in p]) for s in stages}
     overhead = [sum(v for k, v in p.items() if not any(x in k for x in PERCEPTION_EXCLUDED)) for p in plans]
-    plan_time = [sum(v for k, v in p.items() if "execute" not in k) for p in plans]
+    plan_time = [sum(v for k, v in p.items() if k not in ("execute", "transit")) for p in plans]
+    transit = [p["transit"] for p in plans if "transit" in p]
     errors_per_task: dict[str, int] = {}
     for e in episodes:
         if episode_status(e) == "error":
@@ -258,6 +261,8 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "plans": len(plans),
         "median_stage_s": median_stage,
         "median_planning_overhead_s": statistics.median(overhead) if overhead else None,
+        "transits": len(transit),
+        "median_transit_planning_s": statistics.median(transit) if transit else None,
         "median_plan_s": statistics.median(plan_time) if plan_time else None,
         "median_replans": statistics.median([e["replans"] for e in episodes]) if episodes else None,
         "median_steps": statistics.median([e["steps"] for e in episodes]) if episodes else None,

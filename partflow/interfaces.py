@@ -7,15 +7,20 @@ scene it runs in; only oracle backends need that binding, and they say so when i
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, ClassVar, Self
 
 import numpy as np
 
+from partflow.end_effector import EndEffectorFacts, grasp_variants
 from partflow.errors import ConfigError, backend_label
-from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, Tracks
+from partflow.execution import ExecutionProfile
+from partflow.robots import Host, RobotDriver, RobotSlot, Support, UnsupportedPairError
+from partflow.types import Grasp, Observation, PartMask, RGBDVideo, Tracks
 
-ROLES: tuple[str, ...] = ("segmenter", "video_generator", "tracker", "grasp_detector", "embodiment", "suite")
+ROLES: tuple[str, ...] = ("segmenter", "video_generator", "tracker", "grasp_detector", "embodiment", "motion_planner",
+                          "suite")
 """Role names, as used in configs, in ``partflow backends`` and in the registry."""
 
 
@@ -82,16 +87,27 @@ class Tracker(Backend):
 
 @dataclass(frozen=True)
 class GripperModel:
-    """An embodiment's two-finger geometry in the canonical gripper frame (approach +z, closing along x).
+    """An embodiment's finger geometry in the canonical gripper frame (approach +z, closing along x).
 
     Each collision box is ``(centre xyz, half extents xyz)`` in the canonical frame with the fingers at ``max_width``;
-    ``finger_boxes`` move with the opening, ``palm_boxes`` do not.
+    ``finger_boxes`` move with the opening, ``palm_boxes`` do not. ``finger_travel`` says how the closing is shared
+    between the -x and the +x finger (a parallel jaw: half each; a thumb against fixed fingers: ``(1.0, 0.0)``);
+    ``compliance_m`` is how far a soft finger may press into the scene before a candidate counts as colliding.
     """
 
     max_width: float
     finger_depth: float
     finger_boxes: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]
     palm_boxes: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = ()
+    finger_travel: tuple[float, float] = (0.5, 0.5)
+    compliance_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        travel = tuple(float(t) for t in self.finger_travel)
+        if len(travel) != 2 or min(travel) < 0 or abs(sum(travel) - 1.0) > 1e-6:
+            raise ConfigError(f"gripper finger_travel must be two shares >= 0 that sum to 1, got {self.finger_travel}")
+        if not (np.isfinite(self.compliance_m) and self.compliance_m >= 0):
+            raise ConfigError(f"gripper compliance_m must be a finite distance >= 0, got {self.compliance_m}")
 
 
 class GraspDetector(Backend):
@@ -109,27 +125,21 @@ class GraspDetector(Backend):
         the part belongs to, when it is larger than the part (a detector may ignore it)."""
 
 
-@dataclass
-class ExecutionResult:
-    """How executing one plan in a simulator went."""
-
-    steps: int
-    """Environment steps spent (they count toward the suite's episode cap)."""
-    success: bool
-    reason: str = ""
-    """Why execution ended: 'success', 'plan finished', 'stalled', 'unreachable', 'step budget'."""
-    details: dict[str, Any] = field(default_factory=dict)
-
-
 class Embodiment(Backend):
-    """A robot arm + end effector: maps canonical grasps onto its flange, solves IK, executes in its simulator."""
+    """A robot arm + end effector: facts about its end effector, grasp offsets, IK, and drivers for the hosts it runs
+    in. The one execution policy (:mod:`partflow.execution`) drives it through a :class:`~partflow.robots.RobotDriver`.
+
+    Kinematics work in the robot's base frame; the scene says where that frame is
+    (:meth:`~partflow.robots.RobotDriver.placement`)."""
 
     role = "embodiment"
+    supports: ClassVar[tuple[Support, ...]] = ()
+    """Where it runs: each simulator it has a driver for, and whether it inserts its model there or adopts a resident
+    robot (checked against a suite before any episode runs)."""
 
-    def approach_distance(self) -> float:
-        """Stand-off (metres, along the grasp's approach axis) from which the embodiment moves in to grasp; the
-        planner checks that this pre-grasp pose is reachable too."""
-        return 0.0
+    @abstractmethod
+    def end_effector(self) -> EndEffectorFacts:
+        """Grasp symmetries and variants, how much shallower a grasp may sit, the approach distance."""
 
     @abstractmethod
     def gripper_model(self) -> GripperModel:
@@ -141,17 +151,49 @@ class Embodiment(Backend):
 
     @abstractmethod
     def solve_ik(self, flange_pose: np.ndarray, initial: np.ndarray | None = None) -> np.ndarray:
-        """Joint positions reaching ``flange_pose`` (world frame); raises UnreachableError when none is found."""
+        """Joint positions reaching ``flange_pose`` (in the robot's base frame); raises UnreachableError when none
+        is found. A pure function of its arguments and the embodiment's parameters (it never reads a scene)."""
 
     @abstractmethod
     def forward_kinematics(self, joints: np.ndarray) -> np.ndarray:
-        """The 4x4 world pose of the flange for ``joints``."""
+        """The 4x4 pose of the flange in the robot's base frame for ``joints`` (the planner checks IK with it)."""
 
-    def execute(self, scene: Scene, plan: Plan, max_steps: int) -> ExecutionResult:
-        """Approach, grasp (or touch) and follow ``plan.trajectory`` in ``scene``'s simulator, within ``max_steps``.
+    def grasp_variants(self, grasp: Grasp) -> list[np.ndarray]:
+        """Poses that realise ``grasp`` with this end effector, best first (default: from :meth:`end_effector`)."""
+        return grasp_variants(grasp, self.end_effector())
 
-        Embodiments that drive a simulator override this; the default says that this one cannot drive ``scene``."""
-        raise ConfigError(f"embodiment {type(self).__name__} has no driver for {type(scene).__name__} scenes")
+    def execution_profile(self) -> ExecutionProfile:
+        """How the execution policy moves this robot (step sizes, stall detection); default: the profile's defaults."""
+        return ExecutionProfile()
+
+    def insert(self, host: Host, slot: RobotSlot) -> None:
+        """Add this robot's model to ``host`` at ``slot.mount`` (build phase: for MuJoCo, before the world compiles).
+        Embodiments that insert themselves somewhere override this."""
+        raise UnsupportedPairError(f"{self.label} cannot insert itself into a {host.simulator.value} scene")
+
+    def connect(self, host: Host, slot: RobotSlot) -> RobotDriver:
+        """A driver for this robot in ``host`` (after :meth:`insert`, or for the resident robot it adopts)."""
+        raise UnsupportedPairError(f"{self.label} has no driver for {slot.support}")
+
+
+@dataclass
+class JointPath:
+    """A collision-free joint-space path from start to goal (both included)."""
+
+    waypoints: np.ndarray
+    planning_s: float
+    raw_waypoints: int = 0
+
+
+class MotionPlanner(Backend):
+    """Plans collision-free joint-space moves (transit to the pre-grasp, between replans)."""
+
+    role = "motion_planner"
+
+    @abstractmethod
+    def plan_path(self, start: np.ndarray, goal: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                  is_valid: Callable[[np.ndarray], bool]) -> JointPath:
+        """A path whose every state ``is_valid`` (the host's collision query); PlanningError when none is found."""
 
 
 class Scene(ABC):
@@ -183,6 +225,20 @@ class Scene(ABC):
     def success(self) -> bool: ...
 
     @property
+    @abstractmethod
+    def max_steps(self) -> int:
+        """The episode's cap on control steps."""
+
+    @property
+    def driver(self) -> RobotDriver:
+        """The driver of the robot in this scene (scenes made with an embodiment); valid after :meth:`reset`."""
+        raise ConfigError(f"{type(self).__name__} holds no robot: make it with an embodiment to execute plans")
+
+    def render_view(self, camera: str) -> np.ndarray | None:
+        """An RGB picture for people, robot shown (None when this scene cannot render one)."""
+        return None
+
+    @property
     def all_cameras(self) -> tuple[str, ...]:
         """Every camera this scene can render: :attr:`cameras` (the defaults a benchmark runs) and any others a caller
         may name explicitly (``partflow eval --cameras``). Default: :attr:`cameras`."""
@@ -210,14 +266,22 @@ class Suite(Backend):
     """A benchmark suite: builds scenes for its tasks."""
 
     role = "suite"
+    offers: ClassVar[tuple[Support, ...]] = ()
+    """Every way a robot can meet this suite's scenes, over all its parameters (``partflow backends`` lists them);
+    :meth:`robot_support` says which one a configured suite offers."""
 
     @property
     @abstractmethod
     def tasks(self) -> tuple[str, ...]: ...
 
+    def robot_support(self) -> Support | None:
+        """How a robot meets this suite's scenes (None: they hold no robot and only perception runs on them)."""
+        return None
+
     @abstractmethod
-    def make_scene(self, task: str) -> Scene:
-        """A scene of ``task``; close it (``with suite.make_scene(task) as scene:``) when done with it."""
+    def make_scene(self, task: str, embodiment: Embodiment | None = None) -> Scene:
+        """A scene of ``task``, with ``embodiment``'s robot inserted or adopted (see :meth:`robot_support`); close
+        it (``with suite.make_scene(task) as scene:``) when done with it."""
 
     def close(self) -> None:
         """Release what the suite itself holds (nothing by default; scenes are closed by whoever made them)."""

@@ -5,6 +5,7 @@ segment -> generate -> track -> lift (scene flow) -> fit (per-frame SE(3)) -> gr
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import time
 from contextlib import contextmanager
@@ -13,7 +14,6 @@ from typing import Literal
 
 import numpy as np
 from scipy.ndimage import binary_erosion
-from scipy.spatial.transform import Rotation
 
 from partflow.errors import InputError, PartLeftFrameError, PlanningError, PluginError, UnreachableError
 from partflow.geometry.camera import depth_edges, depth_to_points
@@ -23,7 +23,9 @@ from partflow.geometry.trajectory import accumulate, apply_motion, carry_point
 from partflow.guard import running
 from partflow.interfaces import Embodiment, GraspDetector, Segmenter, Tracker, VideoGenerator
 from partflow.params import check_fields, count, fraction, nonnegative, positive, ranged, seed_field
-from partflow.types import Grasp, Observation, PartMask, Plan, RGBDVideo, RigidFit, Tracks
+from partflow.reach import Reach
+from partflow.robots import RobotPlacement
+from partflow.types import Grasp, Observation, PartMask, Plan, PlanEvidence, ReachResult, RGBDVideo, RigidFit, Tracks
 
 
 @dataclass
@@ -56,16 +58,13 @@ class PlannerOptions:
     """What the fit does from the frame on which too few tracks survive (a part that spins, turns edge-on or is
     lifted fast): 'mask-centroid' follows the translation of the video's own part mask (median of its lifted depth)
     when the video carries masks, and cuts otherwise; 'cut' ends the plan at the last followable frame."""
-    grasp_rank_offset: int = nonnegative(0)
-    """Skip this many of the detector's best grasps (the closed loop raises it after a grasp failed in execution,
-    so a replan tries the next grasp instead of repeating the failed one)."""
     reach_budget_s: float = positive(4.0)
     """Time allowed for checking candidate grasps against the embodiment's reach before giving up."""
     max_step_rotation_deg: float = nonnegative(30.0, hi=180)
     """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
     fingers of the expert's video): the trajectory then carries the grasp point along the part, orientation fixed."""
     grasp_candidates: int = count(80)
-    """With an embodiment, the first of this many ranked grasp poses (variants included, see :func:`pose_variants`)
+    """With an embodiment, the first of this many ranked grasp poses (variants included, see :meth:`Embodiment.grasp_variants`)
     whose whole trajectory is reachable is used."""
     scene_cloud_stride: int = count(2)
     """Pixel stride of the scene cloud handed to the grasp detector for collision checks."""
@@ -96,36 +95,6 @@ def sample_queries(region: np.ndarray, depth: np.ndarray, count: int, margin_px:
         pick = np.sort(np.random.default_rng(seed).choice(len(xs), count, replace=False))
         xs, ys = xs[pick], ys[pick]
     return np.stack([xs, ys], axis=1).astype(np.float32)
-
-
-def pose_variants(grasp: Grasp) -> list[np.ndarray]:
-    """Poses that realise the same grasp, best first, for an embodiment that cannot reach the detector's own pose.
-
-    A two-finger grasp is unchanged by a half turn about its approach axis, and still holds the part when it stops
-    up to 3 cm shallower (the fingers are 9 cm long); a fingertip contact is unchanged by a turn about its approach
-    axis, may land 1.5 cm from the face centre the detector chose, and may come in up to 20 deg off the stroke.
-    """
-    def shifted(x: float, y: float, z: float) -> np.ndarray:
-        t = np.eye(4)
-        t[:3, 3] = [x, y, z]
-        return t
-
-    if grasp.kind == "grasp":
-        offsets = [shifted(0, 0, -d) for d in (0.0, 0.005, 0.01, 0.02, 0.03)]
-        turns = [_turn((0, 0, 1), a) for a in (0.0, np.pi)]
-        return [grasp.pose @ offset @ turn for offset in offsets for turn in turns]
-    offsets = [shifted(0, 0, 0)] + [shifted(0.015 * np.cos(a), 0.015 * np.sin(a), 0) for a in np.arange(4) * np.pi / 2]
-    turns = [_turn((0, 0, 1), a) for a in (0.0, np.pi / 2)]
-    # a push may also come in up to 20 deg off the stroke: it still presses along it
-    tilts = [_turn(axis, np.deg2rad(20.0)) for axis in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0))]
-    return [grasp.pose @ offset @ turn for offset in offsets for turn in turns] + [grasp.pose @ t for t in tilts]
-
-
-def _turn(axis: tuple[float, float, float], angle: float) -> np.ndarray:
-    """A 4x4 rotation by ``angle`` about ``axis`` of the grasp's own frame."""
-    t = np.eye(4)
-    t[:3, :3] = Rotation.from_rotvec(np.asarray(axis, dtype=np.float64) * angle).as_matrix()
-    return t
 
 
 def _centre_frame(part_points: np.ndarray) -> np.ndarray:
@@ -162,7 +131,11 @@ class Planner:
         self.options = options or PlannerOptions()
 
     # ------------------------------------------------------------------------------------------------------------------
-    def plan(self, observation: Observation, task: str) -> Plan:
+    def plan(self, observation: Observation, task: str, *, placement: RobotPlacement | None = None,
+             grasp_rank_offset: int = 0) -> Plan:
+        """Plan ``task`` from ``observation``. ``placement`` says where the embodiment stands (its base pose and
+        workspace; default: kinematics in the world frame); ``grasp_rank_offset`` skips that many of the detector's
+        best grasps (the closed loop raises it after a grasp failed in execution, so a replan tries the next one)."""
         if not isinstance(observation, Observation):
             raise InputError(f"plan() needs an Observation, got {type(observation).__name__}")
         if not task or not task.strip():
@@ -202,70 +175,65 @@ class Planner:
             if len(part_points) == 0:
                 raise PlanningError("the part mask covers no pixel with valid depth")
             grasps = self._grasp_candidates(observation, mask, part_points, part_poses)
-            if grasps and opts.grasp_rank_offset:
-                k = opts.grasp_rank_offset % len(grasps)
+            if grasps and grasp_rank_offset:
+                k = int(grasp_rank_offset) % len(grasps)
                 grasps = grasps[k:] + grasps[:k]
-            candidates = ([(g, pose) for g in grasps for pose in pose_variants(g)] if grasps
+            variants = self.embodiment.grasp_variants if self.embodiment is not None else (lambda g: [g.pose])
+            candidates = ([(g, pose) for g in grasps for pose in variants(g)] if grasps
                           else [(None, _centre_frame(part_points))])
-        flange = None
-        grasp, initial = candidates[0]
         follow = apply_motion if carry_rotation else carry_point
+        grasp, initial = candidates[0]
         trajectory = follow(initial, steps)
+        reach = None
         if self.embodiment is not None:
-            # the best-ranked grasp whose whole trajectory the embodiment can reach
             with _timed(timings, "ik"):
-                tried = []
-                deadline = time.perf_counter() + opts.reach_budget_s
-                for grasp, initial in candidates[: opts.grasp_candidates]:
-                    if tried and time.perf_counter() > deadline:
-                        break
-                    trajectory = follow(initial, steps)
-                    flange, unreachable, standoff = self._check_reach(trajectory)
-                    tried.append((grasp, initial, trajectory, flange, unreachable, standoff))
-                    if not unreachable:
-                        break
-                # none fully reachable: keep the one that gets furthest, for the record
-                grasp, initial, trajectory, flange, unreachable, standoff = max(
-                    tried, key=lambda t: sum(q is not None for q in t[3]))
-            if grasp is not None and not np.allclose(grasp.pose, initial):  # a symmetric variant was chosen
-                grasp = Grasp(initial, grasp.width, grasp.score, grasp.kind, grasp.source)
-            reach = int(sum(q is not None for q in flange))
-            if unreachable and reach > opts.min_plan_frames:
+                grasp, trajectory, reach = self._best_reachable(candidates, steps, follow, Reach(self.embodiment,
+                                                                                                 placement))
+            n = reach.reachable_waypoints
+            if not reach.complete and reach.pregrasp_joints is not None and n > opts.min_plan_frames:
                 # the arm follows the part part of the way: the plan stops at its last reachable waypoint (the closed
                 # loop replans from there), and says so
-                notes.append(f"waypoints {reach}-{len(trajectory) - 1} of the best of {len(tried)} grasps leave the "
-                             f"embodiment's reach ({unreachable[0][1]}); the plan stops at waypoint {reach - 1}")
-                trajectory, part_poses, flange = trajectory[:reach], part_poses[:reach], flange[:reach]
-                steps = steps[:reach - 1]
-            elif unreachable:
-                warnings.append(f"the trajectory of each of the {len(tried)} best grasps leaves the embodiment's reach "
-                                f"(best: waypoint {unreachable[0][0]} of {len(trajectory)}: {unreachable[0][1]})")
-
-        diagnostics = {
-            "mask_area_px": mask.area,
-            "tracked_region_px": int(mask.tracked.sum()),
-            "queries": len(queries),
-            "visible_per_frame": [int(v) for v in tracks.visible.sum(axis=1)],
-            "lifted_per_frame": flow.valid_counts,
-            "fit_points_per_frame": [f.num_points for f in fits],
-            "fit_inliers_per_frame": [f.num_inliers for f in fits],
-            "fit_rmse_mm_per_frame": [round(1000 * f.rmse, 3) for f in fits],
-            "video_source": video.source,
-            "video_oracle": video.oracle,
-            "tracker_source": tracks.source,
-            "carries_rotation": carry_rotation,
-            "frames_planned": len(steps),
-            "notes": notes,
-        }
+                notes.append(f"waypoints {n}-{len(trajectory) - 1} of the best of {reach.candidates_tried} grasps "
+                             f"leave the embodiment's reach ({reach.failure}); the plan stops at waypoint {n - 1}")
+                trajectory, part_poses, steps = trajectory[:n], part_poses[:n], steps[:n - 1]
+                reach = dataclasses.replace(reach, joints=reach.joints[:n], failure="")
+            elif not reach.complete:
+                warnings.append(f"the trajectory of each of the {reach.candidates_tried} best grasps leaves the "
+                                f"embodiment's reach ({reach.failure})")
         if not carry_rotation:
-            diagnostics["note"] = (f"the part turns more than {opts.max_step_rotation_deg:.0f} deg between two frames: "
-                                   "the grasp point is carried along its motion, the orientation held")
-        if flange is not None:
-            diagnostics["reachable_waypoints"] = int(sum(q is not None for q in flange))
-            diagnostics["approach_distance_m"] = standoff
+            notes.append(f"the part turns more than {opts.max_step_rotation_deg:.0f} deg between two frames: the "
+                         "grasp point is carried along its motion, the orientation held")
+        evidence = PlanEvidence(
+            mask_area_px=mask.area, tracked_region_px=int(mask.tracked.sum()), queries=len(queries),
+            visible_per_frame=[int(v) for v in tracks.visible.sum(axis=1)], lifted_per_frame=flow.valid_counts,
+            fit_points_per_frame=[f.num_points for f in fits], fit_inliers_per_frame=[f.num_inliers for f in fits],
+            fit_rmse_mm_per_frame=[round(1000 * f.rmse, 3) for f in fits], video_source=video.source,
+            video_oracle=video.oracle, tracker_source=tracks.source, carries_rotation=carry_rotation,
+            frames_planned=len(steps), notes=notes, video_info=dict(video.info), tracker_info=dict(tracks.info))
         return Plan(task=task, part_poses=part_poses, trajectory=trajectory, grasp=grasp, fits=fits, mask=mask,
-                    video=video, tracks=tracks, scene_flow=flow, timings=timings, diagnostics=diagnostics,
+                    video=video, tracks=tracks, scene_flow=flow, evidence=evidence, reach=reach, timings=timings,
                     reliable=not warnings, warnings=warnings)
+
+    def _best_reachable(self, candidates: list[tuple[Grasp | None, np.ndarray]], steps: list[np.ndarray], follow,
+                        reach: Reach) -> tuple[Grasp | None, np.ndarray, ReachResult]:
+        """The best-ranked candidate whose whole trajectory the embodiment reaches; if none does, the one that gets
+        furthest (for the record). Checks stop after ``reach_budget_s`` once one candidate was checked."""
+        opts = self.options
+        tried: list[tuple[Grasp | None, np.ndarray, ReachResult]] = []
+        deadline = time.perf_counter() + opts.reach_budget_s
+        for grasp, initial in candidates[: opts.grasp_candidates]:
+            if tried and time.perf_counter() > deadline:
+                break
+            trajectory = follow(initial, steps)
+            result = self._check_reach(trajectory, reach)
+            if grasp is not None and not np.allclose(grasp.pose, initial):  # a symmetric variant was chosen
+                grasp = grasp.moved_to(initial)
+            tried.append((grasp, trajectory, result))
+            if result.complete:
+                break
+        grasp, trajectory, result = max(tried, key=lambda t: (t[2].pregrasp_joints is not None,
+                                                              t[2].reachable_waypoints))
+        return grasp, trajectory, dataclasses.replace(result, candidates_tried=len(tried))
 
     # ------------------------------------------------------------------------------------------------------------------
     def _fit_motion(self, points: np.ndarray, valid: np.ndarray, tracks: Tracks, video: RGBDVideo,
@@ -332,41 +300,36 @@ class Planner:
                 out[i] = np.median(pts, axis=0)
         return out
 
-    def _check_reach(self, trajectory: np.ndarray) -> tuple[list[np.ndarray | None], list[tuple[int, str]], float]:
-        """IK for the pre-grasp and every waypoint's flange pose; returns the joint solutions (None where unreachable),
-        the failures and the approach stand-off that can be reached."""
-        offset_inv = np.linalg.inv(self.embodiment.flange_from_gripper())
-        joints: list[np.ndarray | None] = []
-        failures: list[tuple[int, str]] = []
-        previous = None
-        preferred = self.embodiment.approach_distance()
-        chosen = 0.0
-        if preferred > 0:  # the pre-grasp pose comes first: an approach the arm cannot start is no better
-            error = ""
-            for standoff in (preferred, preferred / 2, preferred / 4, 0.0):  # near the edge of reach: shorter
-                pre = trajectory[0].copy()
-                pre[:3, 3] -= standoff * pre[:3, 2]
-                try:
-                    with running(self.embodiment):
-                        previous = self.embodiment.solve_ik(pre @ offset_inv)
-                    chosen = standoff
-                    break
-                except UnreachableError as exc:
-                    error = f"pre-grasp {standoff:.2f} m back: {exc}"
-            else:
-                return [None] * len(trajectory), [(0, error)], 0.0
-        for n, pose in enumerate(trajectory):
+    def _check_reach(self, trajectory: np.ndarray, reach: Reach) -> ReachResult:
+        """IK for the pre-grasp and every waypoint's flange pose, each warm-started from the one before; the first
+        unreachable waypoint ends the check (IK restarts on unreachable poses are the expensive case)."""
+        flange = reach.flange_trajectory(trajectory)
+        preferred = reach.facts.approach_distance_m
+        previous, chosen, error = None, 0.0, ""
+        for standoff in (preferred, preferred / 2, preferred / 4, 0.0) if preferred > 0 else (0.0,):
+            pre = flange[0].copy()  # the pre-grasp comes first: an approach the arm cannot start is no better
+            pre[:3, 3] -= standoff * trajectory[0][:3, 2]
             try:
-                with running(self.embodiment):
-                    previous = self.embodiment.solve_ik(pose @ offset_inv, previous)
-                joints.append(previous)
-            except UnreachableError as exc:
-                # the first unreachable waypoint rules the candidate out: the rest are not solved (IK restarts on
-                # unreachable poses are the expensive case)
-                joints.extend([None] * (len(trajectory) - n))
-                failures.append((n, str(exc)))
+                previous, chosen = reach.solve(pre), standoff  # near the edge of reach: a shorter stand-off
                 break
-        return joints, failures, chosen
+            except UnreachableError as exc:
+                error = f"pre-grasp {standoff:.2f} m back: {exc}"
+        else:
+            return ReachResult([None] * len(trajectory), None, 0.0, 1, error)
+        pregrasp = previous
+        joints: list[np.ndarray | None] = []
+        worst_mm = worst_deg = 0.0
+        for n, pose in enumerate(flange):
+            try:
+                previous = reach.solve(pose, previous)
+            except UnreachableError as exc:
+                joints.extend([None] * (len(trajectory) - n))
+                error = f"waypoint {n} of {len(trajectory)}: {exc}"
+                break
+            joints.append(previous)
+            mm, deg = reach.error(pose, previous)
+            worst_mm, worst_deg = max(worst_mm, mm), max(worst_deg, deg)
+        return ReachResult(joints, pregrasp, chosen, 1, error, worst_mm, worst_deg)
 
     def _raise_lost(self, n: int, count: int, tracks: Tracks, video: RGBDVideo) -> None:
         h, w = video.depth.shape[1:]

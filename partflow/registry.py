@@ -120,7 +120,19 @@ class BackendSpec:
             "oracle": self.oracle,
             "description": self.description,
             "parameters": sorted(param_fields(self.params)),
+            "runs_on": self.runs_on(),
         }
+
+    def runs_on(self) -> list[str]:
+        """For embodiments, where they run; for suites, how robots meet their scenes (``mujoco (inserted)``,
+        ``mujoco (adopts metaworld-sawyer)``); empty for other roles or a class that does not import."""
+        if self.role not in ("embodiment", "suite"):
+            return []
+        try:
+            cls = self.load_class()
+        except PluginError:
+            return []
+        return [str(s) for s in (cls.supports if self.role == "embodiment" else cls.offers)]
 
 
 @dataclass

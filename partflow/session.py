@@ -7,9 +7,20 @@ from dataclasses import dataclass, fields
 from partflow.config import ResolvedConfig
 from partflow.errors import ConfigError
 from partflow.guard import running
-from partflow.interfaces import Backend, Embodiment, GraspDetector, Scene, Segmenter, Suite, Tracker, VideoGenerator
+from partflow.interfaces import (
+    Backend,
+    Embodiment,
+    GraspDetector,
+    MotionPlanner,
+    Scene,
+    Segmenter,
+    Suite,
+    Tracker,
+    VideoGenerator,
+)
 from partflow.planner import Planner, PlannerOptions
 from partflow.registry import BackendRegistry
+from partflow.robots import Support, check_support
 from partflow.types import Observation, Plan
 
 REQUIRED_FOR_PLANNING = ("segmenter", "video_generator", "tracker")
@@ -24,6 +35,7 @@ class Backends:
     tracker: Tracker
     grasp_detector: GraspDetector | None = None
     embodiment: Embodiment | None = None
+    motion_planner: MotionPlanner | None = None
     suite: Suite | None = None
 
     def built(self) -> dict[str, Backend]:
@@ -34,6 +46,17 @@ class Backends:
         """Role -> ``name (distribution version)`` of every backend, for results records."""
         return {role: f"{b.backend_name} ({b.backend_distribution})" if b.backend_distribution else b.backend_name
                 for role, b in self.built().items()}
+
+    def check_pairing(self) -> Support | None:
+        """How the embodiment meets the suite's scenes; an UnsupportedPairError when it cannot (before any episode
+        runs). None when there is no embodiment or the suite's scenes hold no robot."""
+        if self.embodiment is None or self.suite is None:
+            return None
+        with running(self.suite):
+            offered = self.suite.robot_support()
+        if offered is None:
+            return None
+        return check_support(self.embodiment.label, type(self.embodiment).supports, self.suite.label, offered)
 
     def bind_scene(self, scene: Scene | None) -> None:
         for backend in (self.segmenter, self.video_generator, self.tracker, self.grasp_detector, self.embodiment):
@@ -64,8 +87,9 @@ def open_scene(backends: Backends, config: ResolvedConfig, task: str | None = No
     task = task or config.run.task or tasks[0]
     if task not in tasks:
         raise ConfigError(f"unknown task '{task}' for suite '{config.backends['suite'].name}'; tasks: {', '.join(tasks)}")
+    backends.check_pairing()
     with running(backends.suite):
-        scene = backends.suite.make_scene(task)
+        scene = backends.suite.make_scene(task, backends.embodiment)
         try:
             scene.reset(config.run.seed if seed is None else seed)
         except BaseException:

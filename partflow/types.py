@@ -187,6 +187,8 @@ class RGBDVideo:
     source: str = ""
     oracle: bool = False
     part_poses: np.ndarray | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+    """What the generator wants recorded about this video (the demo it retrieved, its goal); JSON-able values."""
 
     def __post_init__(self) -> None:
         _check_array("video rgb", self.rgb, dtype=np.uint8, shape=(None, None, None, 3))
@@ -221,6 +223,8 @@ class Tracks:
     points: np.ndarray
     visible: np.ndarray
     source: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+    """What the tracker wants recorded about these tracks (per-frame motions, restarts); JSON-able values."""
 
     def __post_init__(self) -> None:
         _check_array("track points", self.points, dtype=np.float32, shape=(None, None, 2))
@@ -285,28 +289,148 @@ class RigidFit:
                 "rmse_m": self.rmse}
 
 
+@dataclass(frozen=True)
+class GraspKind:
+    """What a grasp does with the part: ``closes`` says whether the end effector closes on it (a grasp) or presses
+    with the closed fingertips (a contact, for pushed parts)."""
+
+    name: str
+    closes: bool
+    description: str = ""
+
+
+GRASP_KINDS: dict[str, GraspKind] = {
+    "grasp": GraspKind("grasp", closes=True, description="close the fingers on the part and carry it"),
+    "contact": GraspKind("contact", closes=False, description="push the part with the closed fingertips"),
+}
+"""The grasp kinds a :class:`Grasp` may have; plugins add theirs with :func:`register_grasp_kind`."""
+
+
+def register_grasp_kind(kind: GraspKind) -> GraspKind:
+    """Make ``kind`` a valid :attr:`Grasp.kind` (a plugin's detector and embodiment agree on what it means)."""
+    known = GRASP_KINDS.get(kind.name)
+    if known is not None and known != kind:
+        raise InputError(f"grasp kind {kind.name!r} is already registered with another meaning: {known}")
+    GRASP_KINDS[kind.name] = kind
+    return kind
+
+
 @dataclass
 class Grasp:
     """A grasp (or a contact, for pushed parts) as a pose of the canonical gripper frame in the world.
 
-    ``width`` is the opening between the fingers in metres (0 for a contact); ``score`` is higher for better grasps.
+    ``width`` is the opening between the fingers in metres (0 for a contact); ``score`` is higher for better grasps;
+    ``kind`` names a :data:`GRASP_KINDS` entry; ``preshape`` optionally gives a hand configuration (joint positions
+    of a multi-finger hand) for this grasp.
     """
 
     pose: np.ndarray
     width: float = 0.0
     score: float = 0.0
-    kind: str = "grasp"  # "grasp" closes the fingers; "contact" pushes with the closed fingertips
+    kind: str = "grasp"
     source: str = ""
+    preshape: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.pose = check_pose("grasp pose", self.pose)
-        if self.kind not in ("grasp", "contact"):
-            raise InputError(f"grasp kind must be 'grasp' or 'contact', got {self.kind!r}")
+        if self.kind not in GRASP_KINDS:
+            raise InputError(f"unknown grasp kind {self.kind!r}; known kinds: {', '.join(sorted(GRASP_KINDS))}")
         if not np.isfinite(self.width) or self.width < 0:
             raise InputError(f"grasp width must be a finite non-negative number of metres, got {self.width}")
+        if self.preshape is not None:
+            self.preshape = np.asarray(self.preshape, dtype=np.float64)
+            if self.preshape.ndim != 1 or not np.all(np.isfinite(self.preshape)):
+                raise InputError(f"grasp preshape must be a finite 1-D joint vector, got shape {self.preshape.shape}")
+
+    @property
+    def closes(self) -> bool:
+        """Whether executing it closes the end effector on the part."""
+        return GRASP_KINDS[self.kind].closes
+
+    def moved_to(self, pose: np.ndarray) -> Grasp:
+        """The same grasp at another pose (a symmetric variant)."""
+        return Grasp(pose, self.width, self.score, self.kind, self.source, self.preshape)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"pose": self.pose.tolist(), "width": self.width, "score": self.score, "kind": self.kind, "source": self.source}
+        out = {"pose": self.pose.tolist(), "width": self.width, "score": self.score, "kind": self.kind,
+               "source": self.source}
+        if self.preshape is not None:
+            out["preshape"] = self.preshape.tolist()
+        return out
+
+
+@dataclass
+class ReachResult:
+    """What the planner found out about the embodiment's reach along the chosen trajectory.
+
+    ``joints[n]`` is the IK solution of waypoint n (None from the first unreachable one on), in the embodiment's
+    joint order; ``pregrasp_joints`` the solution of the pre-grasp pose ``approach_distance_m`` back along the
+    approach; ``max_error_mm``/``max_error_deg`` the largest FK(IK) residual over the solved waypoints."""
+
+    joints: list[np.ndarray | None]
+    pregrasp_joints: np.ndarray | None
+    approach_distance_m: float
+    candidates_tried: int
+    failure: str = ""
+    max_error_mm: float = 0.0
+    max_error_deg: float = 0.0
+
+    @property
+    def reachable_waypoints(self) -> int:
+        return int(sum(q is not None for q in self.joints))
+
+    @property
+    def complete(self) -> bool:
+        """Every waypoint and the pre-grasp were solved."""
+        return self.pregrasp_joints is not None and all(q is not None for q in self.joints)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"reachable_waypoints": self.reachable_waypoints, "waypoints": len(self.joints),
+                "complete": self.complete, "approach_distance_m": self.approach_distance_m,
+                "candidates_tried": self.candidates_tried, "failure": self.failure,
+                "max_error_mm": round(self.max_error_mm, 3), "max_error_deg": round(self.max_error_deg, 3),
+                "joints": [None if q is None else q.tolist() for q in self.joints],
+                "pregrasp_joints": None if self.pregrasp_joints is None else self.pregrasp_joints.tolist()}
+
+
+@dataclass
+class PlanEvidence:
+    """How the plan was arrived at, per stage (for people and results records; nothing downstream acts on it)."""
+
+    mask_area_px: int
+    tracked_region_px: int
+    queries: int
+    visible_per_frame: list[int]
+    lifted_per_frame: list[int]
+    fit_points_per_frame: list[int]
+    fit_inliers_per_frame: list[int]
+    fit_rmse_mm_per_frame: list[float]
+    video_source: str
+    video_oracle: bool
+    tracker_source: str
+    carries_rotation: bool
+    frames_planned: int
+    notes: list[str] = field(default_factory=list)
+    video_info: dict[str, Any] = field(default_factory=dict)
+    """What the video generator reported about this video (:attr:`RGBDVideo.info`)."""
+    tracker_info: dict[str, Any] = field(default_factory=dict)
+    """What the tracker reported about these tracks (:attr:`Tracks.info`)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: _jsonable(v) for k, v in self.__dict__.items()}
+
+
+def _jsonable(value: Any) -> Any:
+    """Arrays and numpy scalars inside backend info dicts, as JSON values."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
 
 
 @dataclass
@@ -314,7 +438,8 @@ class Plan:
     """What the planner returns: the part's motion, the grasp and the end-effector trajectory, with the evidence.
 
     ``part_poses[n]`` is the part's rigid displacement from frame 0 to frame n (``part_poses[0]`` is identity);
-    ``trajectory[n]`` is ``P_n``, the pose of the canonical gripper frame in the world (``trajectory[0] = P_0``).
+    ``trajectory[n]`` is ``P_n``, the pose of the canonical gripper frame in the world (``trajectory[0] = P_0``);
+    ``reach`` is what the embodiment's IK found along it (None when planning without an embodiment).
     """
 
     task: str
@@ -326,8 +451,9 @@ class Plan:
     video: RGBDVideo
     tracks: Tracks
     scene_flow: SceneFlow
+    evidence: PlanEvidence
+    reach: ReachResult | None = None
     timings: dict[str, float] = field(default_factory=dict)
-    diagnostics: dict[str, Any] = field(default_factory=dict)
     reliable: bool = True
     warnings: list[str] = field(default_factory=list)
 
@@ -342,7 +468,8 @@ class Plan:
             "part_poses": self.part_poses.tolist(),
             "fits": [f.to_dict() for f in self.fits],
             "timings_s": dict(self.timings),
-            "diagnostics": self.diagnostics,
+            "evidence": self.evidence.to_dict(),
+            "reach": None if self.reach is None else self.reach.to_dict(),
             "video": {"frames": self.video.num_frames, "source": self.video.source, "oracle": self.video.oracle},
             "tracks": {"points": self.tracks.num_points, "source": self.tracks.source},
             "mask": {"area_px": self.mask.area, "source": self.mask.source},

@@ -140,25 +140,29 @@ def _equal_axes(ax, points: np.ndarray) -> None:
 
 
 class ExecutionRecorder:
-    """Films an execution: every ``every`` env steps, a view of the scene with the robot shown (suites whose scenes
-    offer ``step_callbacks`` and ``render_rgb(camera, show_robot=True)``; others are simply not filmed)."""
+    """Films an execution: every ``every`` control steps, :meth:`Scene.render_view` (robot shown). Pass
+    :meth:`on_step` to the closed loop; a scene that renders no view is simply not filmed."""
 
     def __init__(self, scene, camera: str, every: int = 10) -> None:
         self.scene, self.camera, self.every = scene, camera, max(1, every)
         self.frames: list[tuple[int, np.ndarray]] = []
         self._count = 0
-        self.enabled = hasattr(scene, "step_callbacks") and hasattr(scene, "render_rgb")
-        if self.enabled:
-            scene.step_callbacks.append(self._on_step)
+        self.enabled = True
 
-    def _on_step(self, scene) -> None:
+    def on_step(self, _step: int) -> None:
         self._count += 1
-        if self._count % self.every == 1 or self.every == 1:
-            self.frames.append((self._count, scene.render_rgb(self.camera, show_robot=True)))
+        if self.enabled and (self._count % self.every == 1 or self.every == 1):
+            self._grab()
+
+    def _grab(self) -> None:
+        image = self.scene.render_view(self.camera)
+        if image is None:
+            self.enabled = False
+        else:
+            self.frames.append((self._count, image))
 
     def detach(self) -> None:
-        if self.enabled and self._on_step in self.scene.step_callbacks:
-            self.scene.step_callbacks.remove(self._on_step)
+        self.enabled = False
 
     def save(self, path: str | Path, title: str = "", max_frames: int = 24) -> Path | None:
         if not self.frames:
@@ -169,7 +173,7 @@ class ExecutionRecorder:
         import matplotlib.pyplot as plt
 
         if self.enabled:
-            self.frames.append((self._count, self.scene.render_rgb(self.camera, show_robot=True)))
+            self._grab()
         pick = np.unique(np.linspace(0, len(self.frames) - 1, min(max_frames, len(self.frames))).round().astype(int))
         cols = min(6, len(pick))
         rows = int(np.ceil(len(pick) / cols))
