@@ -48,10 +48,10 @@ def _plan(env, out_dir, *overrides):
 def test_the_discovered_embodiment_is_used_by_the_planner(installed, tmp_path):
     _, env = installed
     plan = _plan(env, tmp_path / "plan")
-    assert plan["diagnostics"]["reachable_waypoints"] == len(plan["trajectory"])
+    assert plan["reach"]["reachable_waypoints"] == len(plan["trajectory"])
     assert plan["reliable"]
     # with its workspace shrunk away from the part, the same plan reports unreachable waypoints instead of passing
     small = _plan(env, tmp_path / "small", "embodiment.workspace_max=[0.0, 0.0, 0.1]")
     assert not small["reliable"]
-    assert small["diagnostics"]["reachable_waypoints"] == 0
+    assert small["reach"]["reachable_waypoints"] == 0
     assert any("leaves the embodiment's reach" in w for w in small["warnings"])
