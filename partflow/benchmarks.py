@@ -51,6 +51,7 @@ def render(results_dir: Path, out: Path) -> str:
             lines.append(f"| [{name}]({Path(results_dir, name, 'results.md')}){oracle} | {s['episodes']} "
                          f"({min(per_cell)}-{max(per_cell)}) | "
                          + " | ".join(cells) + f" | **{s['overall']:.1f}** |")
+        lines += _embodiment_rows(suite, entries, tasks)
         for ref_name, ref in refs.items():
             cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
             lines.append(f"| {ref_name} (published) | - | " + " | ".join(cells) + f" | {ref.get('overall', 0):.1f} |")
@@ -67,6 +68,29 @@ def render(results_dir: Path, out: Path) -> str:
     lines += _training_rows(runs)
     lines += _video_report_rows(Path(results_dir))
     return "\n".join(lines) + "\n"
+
+
+def _embodiment_of(data: dict) -> tuple[str, str] | None:
+    """(embodiment, simulator) of a run, from its resolved config; None when either is not configured."""
+    config = data.get("config", {})
+    embodiment = (config.get("embodiment") or {}).get("name")
+    simulator = (config.get("suite") or {}).get("simulator")
+    return (embodiment, simulator) if embodiment and simulator else None
+
+
+def _embodiment_rows(suite: str, entries: list[tuple[str, dict, dict]], tasks: list[str]) -> list[str]:
+    """For a suite whose runs differ by embodiment and simulator (the tabletop): one row per embodiment x simulator
+    (the cross-embodiment table), task columns; oracle runs are marked."""
+    rows = [(pair, name, data, s) for name, data, s in entries if (pair := _embodiment_of(data)) is not None]
+    if len({pair for pair, *_ in rows}) < 2:
+        return []
+    out = ["", f"Cross-embodiment table ({suite}): the same plans, executed by each embodiment in each simulator.", "",
+           "| embodiment | simulator | run | " + " | ".join(tasks) + " | overall |", "|" + "---|" * (len(tasks) + 4)]
+    for (embodiment, simulator), name, data, s in sorted(rows, key=lambda r: (r[0], r[1])):
+        oracle = " (ORACLE: " + ", ".join(data.get("oracles", [])) + ")" if data.get("oracles") else ""
+        cells = [f"{s['per_task'][t]:.1f}" if t in s["per_task"] else "-" for t in tasks]
+        out.append(f"| {embodiment} | {simulator} | {name}{oracle} | " + " | ".join(cells) + f" | **{s['overall']:.1f}** |")
+    return out
 
 
 def _video_report_rows(results_dir: Path) -> list[str]:
