@@ -51,10 +51,10 @@ def render(results_dir: Path, out: Path) -> str:
             lines.append(f"| [{name}]({Path(results_dir, name, 'results.md')}){oracle} | {s['episodes']} "
                          f"({min(per_cell)}-{max(per_cell)}) | "
                          + " | ".join(cells) + f" | **{s['overall']:.1f}** |")
-        lines += _embodiment_rows(suite, entries, tasks)
         for ref_name, ref in refs.items():
             cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
             lines.append(f"| {ref_name} (published) | - | " + " | ".join(cells) + f" | {ref.get('overall', 0):.1f} |")
+        lines += _embodiment_rows(suite, entries, tasks)
         lines += ["", "Median seconds per plan by stage:", "", "| run | " + " | ".join(
             sorted({k for _, _, s in entries for k in s["median_stage_s"]})) + " | overhead (all but generate, execute) | "
             "plan time (all but execute) |"]
