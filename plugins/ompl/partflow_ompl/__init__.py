@@ -1,0 +1,1 @@
+"""OMPL-based joint-space motion planning for partflow (RRTConnect + OMPL's path simplifier)."""
