@@ -203,13 +203,15 @@ def test_cylinder_grasp_closes_horizontally_through_the_axis(detector, can) -> N
 
 def test_every_returned_grasp_passes_the_exposed_collision_check(detector, can) -> None:
     part, scene = can
-    grasps = detector.detect(part, scene, GRIPPER)
+    report = detector.detect_with_report(part, scene, GRIPPER)
+    grasps = report.grasps
     collider = VoxelCollider(np.vstack([scene, part]), detector.params.collision_voxel_size)
     for g in grasps:
         assert 0 < g.width <= MAX_WIDTH
         assert not gripper_in_collision(g.pose, g.width, GRIPPER, collider=collider)
-    diag = detector.last_diagnostics
+    diag = report.info
     assert diag["mode"] == "grasp" and diag["checked"] >= len(grasps)
+    assert [g.pose.tolist() for g in detector.detect(part, scene, GRIPPER)] == [g.pose.tolist() for g in grasps]
 
 
 def _top_down(origin: tuple[float, float, float]) -> np.ndarray:
@@ -269,19 +271,79 @@ def _can_collider() -> VoxelCollider:
 
 
 # ----------------------------------------------------------------------------------------------------------------------
+# asymmetric closing and compliant fingers (GripperModel.finger_travel, compliance_m)
+
+THUMB = GripperModel(max_width=GRIPPER.max_width, finger_depth=GRIPPER.finger_depth,
+                     finger_boxes=GRIPPER.finger_boxes, palm_boxes=GRIPPER.palm_boxes, finger_travel=(1.0, 0.0))
+"""GRIPPER with its +x finger fixed: the -x finger does all the closing (a thumb against fixed fingers)."""
+
+
+def test_a_one_sided_gripper_closes_only_its_moving_finger() -> None:
+    thumb, jaw = GripperGeometry.from_model(THUMB), GripperGeometry.from_model(GRIPPER)
+    plus = thumb.finger_side > 0
+    for width in (MAX_WIDTH, 0.05, 0.0):
+        centres, _ = thumb.boxes(width)
+        np.testing.assert_allclose(centres[:2][plus], thumb.finger_centres[plus])  # the fixed finger stays
+        np.testing.assert_allclose(centres[:2][~plus, 0], thumb.finger_centres[~plus, 0] + (MAX_WIDTH - width))
+        assert thumb.gap(width)[1] == pytest.approx(thumb.gap(MAX_WIDTH)[1])
+        assert thumb.gap(width)[1] - thumb.gap(width)[0] == pytest.approx(jaw.gap(width)[1] - jaw.gap(width)[0])
+        jaw_centres, _ = jaw.boxes(width)  # the parallel jaw: each finger moves by half
+        np.testing.assert_allclose(np.abs(jaw_centres[:2, 0] - jaw.finger_centres[:, 0]), (MAX_WIDTH - width) / 2)
+
+
+def test_a_one_sided_grasp_puts_the_fixed_finger_against_the_part(detector, can) -> None:
+    part, scene = can
+    best = detector.detect(part, scene, THUMB)[0]
+    thumb = GripperGeometry.from_model(THUMB)
+    centre = finger_region_centre(best)
+    on_axis = np.array([0.0, 0.0, np.clip(centre[2], 0.0, CYL_HEIGHT)])
+    rel = (on_axis - best.pose[:3, 3]) @ best.pose[:3, :3]
+    fixed_face = thumb.gap(MAX_WIDTH)[1]  # the fixed finger's inner face, the same at every opening
+    clearance = fixed_face - rel[0] - CYL_RADIUS
+    assert 0.0 <= clearance <= detector.params.collision_margin + 0.006, "the fixed finger waits beside the can"
+    assert rel[0] > 0.005, "the parallel jaw's centring would put the can's axis at x = 0"
+    centres, halves = thumb.boxes(best.width)
+    local = (scene - best.pose[:3, 3]) @ best.pose[:3, :3]
+    assert not any(np.all(np.abs(local - c) <= h, axis=1).any() for c, h in zip(centres, halves))
+
+
+def _pressed_into_a_table(depth: float) -> np.ndarray:
+    """A top-down pose whose fingertips are ``depth`` below a table's points at z = 0 (palm far above)."""
+    return _top_down((0.0, 0.0, -depth))
+
+
+def test_a_compliance_margin_admits_a_grasp_that_touches_a_surface_by_less_than_it() -> None:
+    xs = np.arange(-0.1, 0.1, 0.001)
+    table = np.stack(np.meshgrid(xs, xs, [0.0], indexing="ij"), axis=-1).reshape(-1, 3)
+    voxel = 0.002
+    collider = VoxelCollider(table, voxel)
+    soft = GripperModel(max_width=GRIPPER.max_width, finger_depth=GRIPPER.finger_depth,
+                        finger_boxes=GRIPPER.finger_boxes, palm_boxes=GRIPPER.palm_boxes, compliance_m=0.004)
+    touch = _pressed_into_a_table(0.002)  # the fingertips overlap the table's voxel cubes by 2 mm + half a voxel
+    assert gripper_in_collision(touch, MAX_WIDTH, GRIPPER, collider=collider), "a rigid finger touching collides"
+    assert not gripper_in_collision(touch, MAX_WIDTH, soft, collider=collider), "3 mm < the 4 mm margin"
+    deep = _pressed_into_a_table(0.008)
+    assert gripper_in_collision(deep, MAX_WIDTH, soft, collider=collider), "9 mm > the 4 mm margin"
+    geometry = GripperGeometry.from_model(soft)  # the k-d tree pre-test honours the margin too
+    assert not collider.certain_hits(touch[None], np.array([MAX_WIDTH]), geometry)[0]
+    assert collider.certain_hits(_pressed_into_a_table(0.02)[None], np.array([MAX_WIDTH]), geometry)[0]
+
+
+# ----------------------------------------------------------------------------------------------------------------------
 # pushes and contacts
 
 
 def test_pushed_button_gives_a_contact_along_the_push(detector, button) -> None:
     part, scene = button
     push = np.array([0.0, 1.0, 0.0])  # 2 cm into the wall
-    grasps = detector.detect(part, scene, GRIPPER, translation(push, 0.02))
+    report = detector.detect_with_report(part, scene, GRIPPER, translation(push, 0.02))
+    grasps = report.grasps
     assert len(grasps) == 1
     contact = grasps[0]
     assert contact.kind == "contact" and contact.width == 0.0 and contact.source == "antipodal"
     assert contact.pose[:3, 2] @ push > np.cos(np.radians(3))
     assert np.linalg.norm(contact.pose[:3, 3] - BUTTON_FACE) < 0.003, "robust centre of the button's face"
-    assert detector.last_diagnostics["mode"] == "push"
+    assert report.info["mode"] == "push" and report.info["contact_face_points"] > 0
 
 
 def test_handle_pushed_down_gives_a_contact_on_the_middle_of_the_bar(detector, handle) -> None:
@@ -299,10 +361,10 @@ def test_handle_pushed_down_gives_a_contact_on_the_middle_of_the_bar(detector, h
 def test_moving_away_from_the_surface_or_far_is_not_a_push(detector, button) -> None:
     part, scene = button
     for motion in (translation([0.0, -1.0, 0.0], 0.02), translation([0.0, 1.0, 0.0], 0.15)):
-        # pulled out, or pressed 15 cm: no push, and the button (1 cm proud of the wall) cannot be grasped
-        with pytest.raises(PlanningError, match="collided"):
+        # pulled out, or pressed 15 cm: no push (a push's error is about the contact), and the button (1 cm proud
+        # of the wall) cannot be grasped
+        with pytest.raises(PlanningError, match="no collision-free grasp.*collided"):
             detector.detect(part, scene, GRIPPER, motion)
-        assert "motion" in detector.last_diagnostics and detector.last_diagnostics.get("mode") != "push"
 
 
 def test_lifted_block_is_grasped_not_pushed(detector) -> None:
@@ -333,11 +395,12 @@ def test_flat_wide_panel_is_pushed_into_its_face(detector) -> None:
     panel = box((0.25, 0.01, 0.25), (0.0, -0.005, 0.0))  # flush on a wall at y = 0
     wall = box((0.6, 0.03, 0.6), (0.0, 0.015, 0.0))
     part, scene = render([panel], [wall], eye=(0.05, -0.5, 0.1), target=(0.0, 0.0, 0.0))
-    grasps = detector.detect(part, scene, GRIPPER)
+    report = detector.detect_with_report(part, scene, GRIPPER)
+    grasps = report.grasps
     assert grasps[0].kind == "contact"
     assert grasps[0].pose[:3, 2] @ np.array([0.0, 1.0, 0.0]) > np.cos(np.radians(5))
     assert np.linalg.norm(grasps[0].pose[:3, 3] - np.array([0.0, -0.01, 0.0])) < 0.01
-    assert detector.last_diagnostics["mode"] == "contact-fallback"
+    assert report.info["mode"] == "contact-fallback"
 
 
 # ----------------------------------------------------------------------------------------------------------------------

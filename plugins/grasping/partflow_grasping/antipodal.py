@@ -159,15 +159,23 @@ def farthest_point_sampling(points: np.ndarray, k: int) -> np.ndarray:
     return chosen
 
 
+@dataclass
+class DetectionReport:
+    """What one detection found and decided: the grasps best first, and ``info``: the mode (``grasp``, ``push``,
+    ``contact-fallback``), the point and candidate counts, the motion summary and the timings (JSON-able values)."""
+
+    grasps: list[Grasp]
+    info: dict[str, Any]
+
+
 class AntipodalGraspDetector(GraspDetector):
     """GPD-style antipodal grasps (or push contacts) on a part cloud, checked against the scene with python-fcl.
 
-    ``last_diagnostics`` holds what the latest :meth:`detect` call decided and counted (mode, candidates, timings).
+    :meth:`detect_with_report` also says what the detection decided and counted (a :class:`DetectionReport`).
     """
 
     def __init__(self, params: AntipodalParams | None = None) -> None:
         super().__init__(params if params is not None else AntipodalParams())
-        self.last_diagnostics: dict[str, Any] = {}
 
     # ------------------------------------------------------------------------------------------------------------------
     # public API
@@ -176,7 +184,15 @@ class AntipodalGraspDetector(GraspDetector):
                part_motion: np.ndarray | None = None, *,
                viewpoint: tuple[float, float, float] | np.ndarray | None = None,
                body_points: np.ndarray | None = None) -> list[Grasp]:
-        """Grasps (or one push contact) best first, as world poses of the canonical gripper frame.
+        """Grasps (or one push contact) best first: :meth:`detect_with_report`'s grasps."""
+        return self.detect_with_report(part_points, scene_points, gripper, part_motion, viewpoint=viewpoint,
+                                       body_points=body_points).grasps
+
+    def detect_with_report(self, part_points: np.ndarray, scene_points: np.ndarray, gripper: GripperModel,
+                           part_motion: np.ndarray | None = None, *,
+                           viewpoint: tuple[float, float, float] | np.ndarray | None = None,
+                           body_points: np.ndarray | None = None) -> DetectionReport:
+        """Grasps (or one push contact) best first, as world poses of the canonical gripper frame, with the report.
 
         ``part_points``/``scene_points`` are world-frame (M, 3) clouds (the scene may include the part);
         ``part_motion`` the part's displacements from frame 0 (N+1, 4, 4); ``viewpoint`` (optional, else
@@ -200,7 +216,6 @@ class AntipodalGraspDetector(GraspDetector):
             if viewpoint.shape != (3,) or not np.all(np.isfinite(viewpoint)):
                 raise InputError(f"viewpoint must be 3 finite coordinates, got {viewpoint!r}")
         diag: dict[str, Any] = {"part_points": len(part), "scene_points": len(scene)}
-        self.last_diagnostics = diag
 
         # every candidate origin lies within a finger length + depth of a contact line, itself within half the opening
         # of a part point; the boxes lie within `reach` of the origin: farther scene points cannot matter
@@ -219,7 +234,7 @@ class AntipodalGraspDetector(GraspDetector):
                               "lateral_m": summary.lateral}
         if is_push(summary, surface.normals, p, surface.points, scene):
             diag["mode"] = "push"
-            grasps = [self._contact(surface, summary.direction, collider, geometry)]
+            grasps = [self._contact(surface, summary.direction, collider, geometry, diag)]
         else:
             balance = self._balance_point(part, body_points, motion)
             if balance is not None:
@@ -242,9 +257,9 @@ class AntipodalGraspDetector(GraspDetector):
                         f"the scene (the rest were near-duplicates or too wide on the raw points)")
                 diag["mode"] = "contact-fallback"
                 diag["fallback_reason"] = "too wide" if stats["fitting"] == 0 else "flat, no collision-free grasp"
-                grasps = [self._contact(surface, self._fallback_direction(surface, summary), collider, geometry)]
+                grasps = [self._contact(surface, self._fallback_direction(surface, summary), collider, geometry, diag)]
         diag["timings_s"] = {"surface": t1 - t0, "total": time.perf_counter() - t0}
-        return grasps
+        return DetectionReport(grasps, diag)
 
     def estimate_surface(self, part: np.ndarray, collider: VoxelCollider | None = None,
                          viewpoint: np.ndarray | None = None) -> Surface:
@@ -431,7 +446,7 @@ class AntipodalGraspDetector(GraspDetector):
                 collider: VoxelCollider, balance: np.ndarray | None = None) -> tuple[list[Grasp], dict[str, int]]:
         p: AntipodalParams = self.params
         gap_lo, gap_hi = geometry.gap(geometry.max_width)
-        gap0, gap_mid = gap_hi - gap_lo, 0.5 * (gap_lo + gap_hi)
+        gap0 = gap_hi - gap_lo
         depths = np.array(sorted({min(d, 0.95 * geometry.finger_depth) for d in p.depths}))
         seeds = self._seeds(surface)
         shape = _shape(surface.points)
@@ -467,7 +482,8 @@ class AntipodalGraspDetector(GraspDetector):
                     continue
                 pose = np.eye(4)
                 pose[:3, :3] = rot
-                pose[:3, 3] = (cands.window_centre[i] + rot[:, 0] * (fit[1] - gap_mid)
+                # the part's middle where the fingers' middle is at this opening (it moves when they close unequally)
+                pose[:3, 3] = (cands.window_centre[i] + rot[:, 0] * (fit[1] - geometry.gap_centre(fit[0]))
                                + rot[:, 2] * offset)
                 fitted.append((i, pose, fit[0]))
             if not fitted:
@@ -655,7 +671,7 @@ class AntipodalGraspDetector(GraspDetector):
     # contacts
 
     def _contact(self, surface: Surface, direction: np.ndarray, collider: VoxelCollider,
-                 geometry: GripperGeometry) -> Grasp:
+                 geometry: GripperGeometry, diag: dict[str, Any]) -> Grasp:
         p: AntipodalParams = self.params
         u = direction / np.linalg.norm(direction)
         pose, n_face, proud = contact_frame(surface.points, surface.normals, u, face_angle_deg=p.push_face_angle_deg,
@@ -663,7 +679,7 @@ class AntipodalGraspDetector(GraspDetector):
                                             footprint=max(abs(geometry.pad_y[0]), abs(geometry.pad_y[1])))
         check = pose.copy()  # the closed fingertips just short of the face: clear of its own voxels, not of the scene
         check[:3, 3] -= u * (p.collision_margin + proud)
-        self.last_diagnostics["contact_face_points"] = n_face
+        diag["contact_face_points"] = n_face
         if collider.gripper_collides(check, 0.0, geometry):
             raise PlanningError(
                 f"the push contact at {np.round(pose[:3, 3], 3).tolist()} (approach {np.round(u, 3).tolist()}) "
@@ -692,7 +708,7 @@ class AntipodalGraspDetector(GraspDetector):
                 continue
             pose = np.eye(4)
             pose[:3, :3] = np.column_stack([x, np.cross(a, x), a])
-            pose[:3, 3] = centre + reach * a
+            pose[:3, 3] = centre + reach * a - geometry.gap_centre(width) * x
             if collider.gripper_collides(pose, width, geometry):
                 continue
             out.append((width, Grasp(pose=pose, width=width, score=0.1, kind="grasp", source=f"{SOURCE}/centre")))

@@ -92,13 +92,14 @@ class VoxelCollider:
         return bool(data.result.is_collision)
 
     def gripper_collides(self, pose: np.ndarray, width: float, gripper: GripperGeometry) -> bool:
-        """Whether any finger (at opening ``width``) or palm box of ``gripper`` placed at ``pose`` hits the cloud.
+        """Whether any finger (at opening ``width``) or palm box of ``gripper`` placed at ``pose`` hits the cloud
+        (a finger only where it presses deeper than the gripper's compliance margin).
 
         The palm boxes are tested first: they are the largest and the likeliest to hit, and the test stops at the
         first box that does.
         """
         rotation, origin = pose[:3, :3], pose[:3, 3]
-        centres, halves = gripper.boxes(width)
+        centres, halves = gripper.collision_boxes(width)
         order = np.argsort(-np.prod(halves, axis=1), kind="stable")
         return any(self.box_collides(rotation, origin + rotation @ centres[i], halves[i]) for i in order)
 
@@ -112,10 +113,10 @@ class VoxelCollider:
         hits = np.zeros(len(poses), dtype=bool)
         if self._manager is None or len(poses) == 0:
             return hits
-        balls, radii, side = gripper.inscribed_balls()
-        shift = -(gripper.max_width - np.asarray(widths, dtype=np.float64)) / 2  # (P,)
+        balls, radii, moves = gripper.inscribed_balls()
+        closing = gripper.max_width - np.asarray(widths, dtype=np.float64)  # (P,)
         local = np.broadcast_to(balls, (len(poses), *balls.shape)).copy()
-        local[..., 0] += side[None, :] * shift[:, None]
+        local[..., 0] += moves[None, :] * closing[:, None]
         world = np.einsum("pij,pbj->pbi", poses[:, :3, :3], local) + poses[:, None, :3, 3]
         for r in np.unique(radii):
             sel = radii == r
