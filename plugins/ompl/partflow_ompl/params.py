@@ -27,7 +27,8 @@ class RRTConnectParams:
     simplify: bool = True
     """Shortcut and smooth the found path with OMPL's PathSimplifier (never kept when it would lengthen the path)."""
     simplify_time_s: float = nonnegative(0.2, hi=MAX_TIME_S)
-    """Wall time the simplifier may take (it runs at least one pass; 0 means exactly one)."""
+    """Wall time after which the simplifier starts no new stage (vertex reduction, shortcutting, B-spline smoothing);
+    a stage in progress finishes, so it may run over by one stage. 0 runs exactly one full pass."""
     interpolation_rad: float = nonnegative(0.05)
     """Consecutive returned waypoints are at most this far apart (joint-space Euclidean distance, radians); 0 returns
     the path's vertices only."""

@@ -93,8 +93,9 @@ def _plan(request: TransitRequest, is_valid: Validity, p: RRTConnectParams) -> t
 
 def _simplified(simplifier: Any, path: Any, raw: np.ndarray, max_time_s: float) -> np.ndarray:
     """OMPL's simplification of ``path`` (in place), kept only when every state and motion still checks valid and it
-    is no longer than ``raw``; ``raw`` otherwise."""
-    simplifier.simplify(path, max_time_s)
+    is no longer than ``raw``; ``raw`` otherwise. OMPL starts no new stage (vertex reduction, shortcutting, B-spline
+    smoothing) after ``max_time_s``, though one in progress finishes; 0 runs one full pass."""
+    simplifier.simplify(path, max_time_s, max_time_s == 0)
     if not path.check():
         return raw
     simple = _matrix(path, raw.shape[1])
