@@ -19,7 +19,7 @@ from partflow_ompl.errors import InvalidEndpointError, TransitError
 from partflow_ompl.rrtconnect import interpolate, path_length
 
 from partflow import cli
-from partflow.errors import InputError, PlanningError
+from partflow.errors import ConfigError, InputError, PlanningError
 
 MARGIN = 0.02
 DENSE = 0.001
@@ -157,10 +157,12 @@ def test_malformed_input_is_an_input_error(planner_spec, args, message):
 
 
 def test_bad_parameters_are_named(planner_spec):
-    with pytest.raises(Exception, match="time_limit_s"):
+    with pytest.raises(ConfigError, match="time_limit_s"):
         planner_spec.build({"time_limit_s": 0.0})
-    with pytest.raises(Exception, match="seed"):
+    with pytest.raises(ConfigError, match="seed"):
         planner_spec.build({"seed": 0})
+    with pytest.raises(ConfigError, match="log_level"):
+        planner_spec.build({"log_level": "loud"})
 
 
 def test_the_backend_is_listed_under_motion_planner(capsys):
