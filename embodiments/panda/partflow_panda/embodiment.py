@@ -1,0 +1,127 @@
+"""The Panda embodiment: one model (pybullet_data's panda.urdf), one set of kinematic facts, two inserting drivers.
+
+Facts measured on the model (:mod:`partflow_panda.hand`): the flange is ``panda_grasptarget`` (0.105 m along the
+hand's z axis); the canonical gripper frame sits 1.7 mm behind it, midway between the finger pads, closing along
+the hand's y axis; the pads open to 7.97 cm and are 1.76 cm long. IK is PyBullet's solver on a private client
+(:mod:`partflow_panda.kinematics`); the drivers share it and never let planning see the live scene.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from partflow.end_effector import EndEffectorFacts
+from partflow.errors import ConfigError
+from partflow.execution import ExecutionProfile
+from partflow.interfaces import Embodiment, GripperModel
+from partflow.robots import (
+    Host,
+    Meeting,
+    MuJoCoHost,
+    PyBulletHost,
+    RobotDriver,
+    RobotSlot,
+    Simulator,
+    Support,
+    UnsupportedPairError,
+)
+from partflow_panda import hand
+from partflow_panda.params import PandaParams
+
+if TYPE_CHECKING:
+    from partflow_panda.kinematics import PandaKinematics
+
+
+class PandaEmbodiment(Embodiment):
+    """The Franka Panda arm with its parallel-jaw hand, inserted into PyBullet or MuJoCo scenes."""
+
+    supports = (Support(Simulator.PYBULLET, Meeting.INSERT), Support(Simulator.MUJOCO, Meeting.INSERT))
+
+    def __init__(self, params: PandaParams | None = None) -> None:
+        super().__init__(params or PandaParams())
+        self._kinematics: PandaKinematics | None = None
+        self._bodies: weakref.WeakKeyDictionary[Host, int] = weakref.WeakKeyDictionary()
+        """The PyBullet body inserted into each host (MuJoCo finds its robot by name)."""
+
+    # facts --------------------------------------------------------------------------------------------------------
+    def end_effector(self) -> EndEffectorFacts:
+        """A parallel jaw: unchanged by a half turn; a grasp may sit up to half a pad length shallower and still
+        hold on the pads; a closed-jaw push may come in turned by quarter turns, 1 cm off its point, 15 deg off."""
+        facts = hand.measure()
+        return EndEffectorFacts(approach_distance_m=self.params.approach_distance_m, grasp_turns=(0.0, np.pi),
+                                grasp_shallower_m=(0.0, round(facts.pad_length / 2, 4)),
+                                contact_turns=(0.0, np.pi / 2, np.pi, -np.pi / 2), contact_offset_m=0.01,
+                                contact_tilt_deg=15.0)
+
+    def gripper_model(self) -> GripperModel:
+        facts = hand.measure()
+        return GripperModel(max_width=facts.max_width, finger_depth=facts.finger_length,
+                            finger_boxes=facts.finger_boxes, palm_boxes=facts.palm_boxes)
+
+    def flange_from_gripper(self) -> np.ndarray:
+        return hand.measure().flange_from_gripper.copy()
+
+    def execution_profile(self) -> ExecutionProfile:
+        p: PandaParams = self.params
+        return ExecutionProfile(approach_step_m=p.approach_step_m, move_step_m=p.move_step_m,
+                                move_step_deg=p.move_step_deg, follow_step_m=p.follow_step_m,
+                                close_steps=p.close_steps, settle_steps=p.settle_steps,
+                                transit_joint_step_rad=p.transit_joint_step_rad)
+
+    # kinematics ---------------------------------------------------------------------------------------------------
+    @property
+    def kinematics(self) -> PandaKinematics:
+        """The private PyBullet client holding only the Panda (made on first use; shared with the drivers)."""
+        if self._kinematics is None:
+            from partflow_panda.kinematics import PandaKinematics
+
+            self._kinematics = PandaKinematics(self.params)
+        return self._kinematics
+
+    def solve_ik(self, flange_pose: np.ndarray, initial: np.ndarray | None = None) -> np.ndarray:
+        return self.kinematics.solve(flange_pose, initial)
+
+    def forward_kinematics(self, joints: np.ndarray) -> np.ndarray:
+        return self.kinematics.forward(joints)
+
+    # the simulators -----------------------------------------------------------------------------------------------
+    def _check(self, host: Host, slot: RobotSlot) -> None:
+        if slot.support not in self.supports or slot.support.simulator is not host.simulator:
+            where = ", ".join(str(s) for s in self.supports)
+            raise UnsupportedPairError(f"{self.label} runs on {where}; this slot offers {slot.support} in a "
+                                       f"{host.simulator.value} host")
+
+    def insert(self, host: Host, slot: RobotSlot) -> None:
+        """Load the Panda into a PyBullet host, or attach it to a MuJoCo host's world spec (before it compiles)."""
+        self._check(host, slot)
+        if isinstance(host, PyBulletHost):
+            from partflow_panda.pybullet_driver import load_panda
+
+            self._bodies[host] = load_panda(host, slot.mount)
+        elif isinstance(host, MuJoCoHost):
+            from partflow_panda.mujoco_model import attach_panda
+
+            attach_panda(host.spec, slot.mount, self.params.grip_force_n)
+
+    def connect(self, host: Host, slot: RobotSlot) -> RobotDriver:
+        """The driver of the Panda :meth:`insert` put into ``host``."""
+        self._check(host, slot)
+        if isinstance(host, PyBulletHost):
+            from partflow_panda.pybullet_driver import PandaPyBulletDriver
+
+            body = self._bodies.get(host)
+            if body is None:
+                raise ConfigError(f"{self.label}: connect() was called before insert() on this PyBullet host")
+            return PandaPyBulletDriver(self, host, slot, body)
+        from partflow_panda.mujoco_driver import PandaMuJoCoDriver
+
+        return PandaMuJoCoDriver(self, host, slot)
+
+    def close(self) -> None:
+        """Disconnect the private kinematics client."""
+        if self._kinematics is not None:
+            self._kinematics.close()
+            self._kinematics = None
