@@ -201,6 +201,9 @@ class Scene(ABC):
 
     task: str
     """The task sentence handed to the segmenter and the video generator."""
+    task_name: str = ""
+    """The suite's key of this scene's task (e.g. ``door-open``); a learned generator settles a sentence shared by two
+    tasks with it. Empty when the scene does not say."""
 
     @property
     @abstractmethod

@@ -191,7 +191,7 @@ def test_train_goal_resumes_and_the_generator_ends_the_part_at_its_prediction(sl
     video = generator.generate(obs, scene.task, part)
     scene.close()
     assert not video.oracle and video.source.startswith("goal-retrieval (retrieval (demo slide/front/seed_")
-    goal = np.array(generator.last_info["goal_point"])
+    goal = np.array(video.info["goal_point"])
     end = depth_to_points(video.depth[-1], video.intrinsics, video.world_from_camera, mask=video.masks[-1])
     assert len(end) > 20 and np.linalg.norm(end.mean(axis=0) - goal) < 0.01
     with pytest.raises(ValueError, match="checkpoint must name a trained goal-model folder"):

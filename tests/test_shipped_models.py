@@ -94,7 +94,7 @@ def test_the_shipped_goal_model_finds_the_peg_and_goal_retrieval_ends_the_nut_th
     def centroid(depth, part):
         return depth_to_points(depth, observation.intrinsics, observation.world_from_camera, mask=part).mean(axis=0)
 
-    goal = np.array(generator.last_info["goal_point"])
+    goal = np.array(video.info["goal_point"])
     end, start = centroid(truth.depth[-1], truth.masks[-1]), centroid(observation.depth, mask.mask)
     assert np.linalg.norm(goal - end) < 0.03 and np.linalg.norm(goal - end) < 0.2 * np.linalg.norm(start - end)
     assert not video.oracle and video.source.startswith("goal-retrieval")
@@ -114,7 +114,7 @@ def test_a_retrieval_conditioned_model_refines_a_goal_bent_reference(registry, o
         {"checkpoint": str(CHECKPOINTS / "metaworld-regression-retrieval-20demos"), "reference_data": str(demos),
          "residual_resolution": "full", "reference_goal": str(CHECKPOINTS / "metaworld-goal")})
     observation, mask, video = door_open_future(registry, suite, generator)
-    assert "goal_correction" in generator.last_info["reference"] and not video.oracle
+    assert "goal_correction" in video.info["reference"] and not video.oracle
     assert video.num_frames == 9 and video.masks is not None and video.masks[-1].any()
     with pytest.raises(PluginError, match="ConfigError: reference_goal bends .* not retrieval-conditioned"):
         registry.get("video_generator", "regression").build(

@@ -379,7 +379,7 @@ def test_a_retrieval_conditioned_model_refines_the_retrieved_demo(tmp_path, suit
     try:
         video = generator.generate(obs, scene.task, mask)
         assert video.num_frames == 5 and "refining retrieval of slide/front/seed_" in video.source
-        assert generator.last_info["reference"]["demo"].startswith(str(data_dir))
+        assert video.info["reference"]["demo"].startswith(str(data_dir))
     finally:
         scene.close()
     with pytest.raises(PluginError, match="demonstrations folder"):

@@ -173,7 +173,8 @@ class LearnedVideoGenerator(VideoGenerator):
             raise CheckpointError(f"{self.trained.path / CONFIG_FILE}: the model was trained with the "
                                   f"{config.objective!r} objective; use the video_generator '{config.objective}' "
                                   f"for it, not '{self.objective}'")
-        full = config.reference_residual and getattr(params, "residual_resolution", "crop") == "full"
+        regression = params if isinstance(params, RegressionGeneratorParams) else None  # only they set references
+        full = config.reference_residual and regression is not None and regression.residual_resolution == "full"
         self._full_resolution = bool(full)
         """The correction is added to the full-resolution reference (a residual model, ``residual_resolution``)."""
         self._time_factor = 1
@@ -187,12 +188,12 @@ class LearnedVideoGenerator(VideoGenerator):
                                   f"{config.frames}{also}")
             self._time_factor = params.num_frames // config.frames
         self._objective = make_objective(config)
-        self.last_info: dict[str, Any] = {}
         self._retriever = None
         if config.reference == "retrieval":
             from partflow_videomodel.reference import make_retriever
 
-            folder = getattr(params, "reference_data", "") or (self.trained.extra.get("data") or {}).get("data_dir", "")
+            folder = (regression.reference_data if regression is not None else "") or \
+                (self.trained.extra.get("data") or {}).get("data_dir", "")
             if not folder or not Path(folder).expanduser().is_dir():
                 raise ConfigError(f"the video model {self.trained.path} refines a retrieved demonstration, but its "
                                   f"demonstrations folder {folder or '(none recorded)'!r} is missing; record it "
@@ -200,13 +201,13 @@ class LearnedVideoGenerator(VideoGenerator):
                                   "video_generator.reference_data")
             self._retriever = make_retriever(folder, config.frames * self._time_factor)
         self._goal_model = None
-        if getattr(params, "reference_goal", ""):
+        if regression is not None and regression.reference_goal:
             if config.reference != "retrieval":
                 raise ConfigError(f"reference_goal bends a retrieved reference, but the video model {self.trained.path} "
                                   "is not retrieval-conditioned (its config has reference = 'none')")
             from partflow_videomodel.goal import load_goal_model
 
-            self._goal_model = cached_load(params.reference_goal, params.device, load_goal_model)
+            self._goal_model = cached_load(regression.reference_goal, params.device, load_goal_model)
 
     @property
     def num_frames(self) -> int:
@@ -222,8 +223,8 @@ class LearnedVideoGenerator(VideoGenerator):
         trained, config = self.trained, self.trained.config
         if mask.mask.shape != observation.shape:
             raise ConfigError(f"the part mask is {mask.mask.shape}, the observation {observation.shape}")
-        scene_task = getattr(self.scene, "task_name", None) if self.scene is not None else None
-        name = trained.task_name(task, scene_task if isinstance(scene_task, str) else None)
+        scene_task = self.scene.task_name if self.scene is not None else ""
+        name = trained.task_name(task, scene_task or None)
         h, w = observation.shape
         side = trained.crop_side(name, observation.camera, w, h)
         depth0 = np.asarray(observation.depth, dtype=np.float32)
@@ -237,6 +238,7 @@ class LearnedVideoGenerator(VideoGenerator):
         cond = example.cond[None].to(trained.device)
         task_row = torch.tensor([config.task_index(name)], dtype=torch.long, device=trained.device)
         reference, reference_video = None, None
+        info: dict[str, Any] = {}
         if self._retriever is not None:
             from partflow_videomodel.reference import encode_reference, retrieve_reference
 
@@ -253,7 +255,7 @@ class LearnedVideoGenerator(VideoGenerator):
                                                  factor=self._time_factor, goal=goal)
             reference = encode_reference(reference_video, mask.mask, side, config,
                                          every=self._time_factor)[None].to(trained.device)
-            self.last_info = {"reference": dict(self._retriever.last_info)}
+            info["reference"] = dict(reference_video.info)
         with torch.inference_mode():
             out = self._sample(cond, task_row, reference)[0].float().cpu()      # (5, T, S, S)
         box = example.box
@@ -278,12 +280,12 @@ class LearnedVideoGenerator(VideoGenerator):
         return RGBDVideo(rgb=np.concatenate([observation.rgb[None], future_rgb]),
                          depth=np.concatenate([depth0[None], future_depth.astype(np.float32)]),
                          intrinsics=observation.intrinsics, world_from_camera=observation.world_from_camera,
-                         masks=masks, source=self._source(), oracle=False)
+                         masks=masks, source=self._source(info), oracle=False, info=info)
 
-    def _source(self) -> str:
+    def _source(self, info: dict[str, Any]) -> str:
         if self._retriever is None:
             return self.label
-        demo = Path(str(self.last_info.get("reference", {}).get("demo", "?")))
+        demo = Path(str(info.get("reference", {}).get("demo", "?")))
         return f"{self.label}, refining retrieval of {'/'.join(demo.parts[-3:])}"
 
 

@@ -4,7 +4,7 @@
 up, from the observation, its part mask and the task; then the retrieval generator
 (:class:`partflow_registration.retrieval.RetrievalGenerator`) takes the nearest recorded demo of the task and camera,
 moves it onto the part and bends its motion to end at the predicted goal (``retrieve(..., goal=...)``). The frames
-are the demo's part splatted into the observation, as retrieval renders them; ``last_info`` holds the retrieval's
+are the demo's part splatted into the observation, as retrieval renders them; the video's ``info`` holds the retrieval's
 report and the goal prediction (pixel, height, 3D point, heatmap spread). Nothing here comes from the simulator.
 """
 
@@ -37,7 +37,6 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
         self.model: GoalModel = cached_load(params.checkpoint, params.device, load_goal_model)
         self.retriever = RetrievalGenerator(RetrievalParams(data=params.data,
                                                             num_frames=params.num_frames or None))
-        self.last_info: dict[str, Any] = {}
 
     def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
         if mask.mask.shape != observation.shape:
@@ -54,8 +53,8 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
                 raise
             raise InputError(f"goal-retrieval: the goal model's prediction cannot be placed in 3D: {exc}") from exc
         video = self.retriever.retrieve(observation, task, mask, goal=goal.point)
-        self.last_info = {**self.retriever.last_info, "goal_pixel": goal.pixel.tolist(), "goal_height_m": goal.height,
-                          "goal_point": goal.point.tolist(), "goal_spread_px": goal.spread_px}
+        info: dict[str, Any] = {**video.info, "goal_pixel": goal.pixel.tolist(), "goal_height_m": goal.height,
+                                "goal_point": goal.point.tolist(), "goal_spread_px": goal.spread_px}
         return RGBDVideo(rgb=video.rgb, depth=video.depth, intrinsics=video.intrinsics,
                          world_from_camera=video.world_from_camera, masks=video.masks,
-                         source=f"goal-retrieval ({video.source})", oracle=False)
+                         source=f"goal-retrieval ({video.source})", oracle=False, info=info)

@@ -90,7 +90,7 @@ def reference_frames(retriever: Any, observation: Observation, task: str, mask: 
     """The encoded reference (5, T, S, S) for one observation and part ``mask`` (H, W bool), cropped with ``side``
     around the mask like the model's input, and what the retriever reported (which demo, the offset)."""
     video = retrieve_reference(retriever, observation, task, mask, config, exclude)
-    return encode_reference(video, mask, side, config), dict(retriever.last_info)
+    return encode_reference(video, mask, side, config), dict(video.info)
 
 
 def interpolate_in_time(correction: np.ndarray, factor: int) -> np.ndarray:
