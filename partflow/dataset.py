@@ -562,22 +562,18 @@ def _oracle_future(scene: Scene, camera: str, num_frames: int) -> RGBDVideo:
     return scene.oracle_future(camera, num_frames)
 
 
-def _expert_failed(scene: Scene) -> bool:
-    """Whether the scene's last oracle future came from a scripted expert that did not succeed (its
-    ``last_oracle_info["expert_success"]`` is False; a scene that does not say is taken at its word)."""
-    info = getattr(scene, "last_oracle_info", None)
-    return isinstance(info, dict) and info.get("expert_success") is False
+def _expert_failed(video: RGBDVideo) -> bool:
+    """Whether an oracle future came from a scripted expert that did not succeed (its ``info["expert_success"]`` is
+    False; a video that does not say is taken at its word)."""
+    return video.info.get("expert_success") is False
 
 
-def _masks_of(video: RGBDVideo, scene: Scene, camera: str) -> np.ndarray:
-    """The per-frame part masks: the video's, else the scene's (``scene.future_masks(camera, video)``, if it has one)."""
-    if video.masks is not None:
-        return video.masks
-    fallback = getattr(scene, "future_masks", None)
-    if callable(fallback):
-        return np.asarray(fallback(camera, video), dtype=bool)
-    raise DatasetError(f"the future from '{video.source}' carries no per-frame part masks and scene "
-                       f"{type(scene).__name__} cannot provide them; use a generator that fills RGBDVideo.masks")
+def _masks_of(video: RGBDVideo) -> np.ndarray:
+    """The per-frame part masks of a future (:attr:`RGBDVideo.masks`); a DatasetError when it carries none."""
+    if video.masks is None:
+        raise DatasetError(f"the future from '{video.source}' carries no per-frame part masks; use a generator (or "
+                           "a scene's oracle future) that fills RGBDVideo.masks")
+    return video.masks
 
 
 def _reusable(path: Path, suite: str, task: str, camera: str, seed: int, frames: int) -> bool:
@@ -602,13 +598,13 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
     scene's observation (see :func:`generator_future`), a callable is called as ``generator(scene, camera,
     num_frames)``. ``tasks``/``cameras`` default to all of the suite's. Resumable: a clip file that exists and reads
     back valid, of the same suite, episode and length, is skipped; a damaged or stale one is recorded again. An
-    oracle future whose scripted expert failed (the scene's ``last_oracle_info["expert_success"]`` is False) is no
+    oracle future whose scripted expert failed (the video's ``info["expert_success"]`` is False) is no
     demonstration: no clip is written for it and the manifest marks it ``expert-failed``.
     ``out_dir/manifest.json`` is (re)written at the end. Seeds in ``forbidden_seeds`` (default: the suite's
     evaluation seeds, :data:`EVAL_SEEDS`) are refused before anything is rendered.
     """
     t_start = time.perf_counter()
-    name = suite_name or getattr(suite, "backend_name", "") or type(suite).__name__
+    name = suite_name or suite.backend_name or type(suite).__name__
     seeds = sorted({int(s) for s in seeds})
     if not seeds or seeds[0] < 0:
         raise ConfigError(f"record needs one or more non-negative seeds, got {seeds}")
@@ -666,7 +662,7 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
                         else:
                             scene.reset(seed)
                             video = future(scene, camera, num_frames)
-                            if generator is None and _expert_failed(scene):
+                            if generator is None and _expert_failed(video):
                                 path.unlink(missing_ok=True)              # a stale clip of this episode must go too
                                 failed.append(path)
                                 status = "expert-failed"
@@ -676,7 +672,7 @@ def record(suite: Suite, out_dir: str | Path, *, generator: VideoGenerator | Fut
                                                    f"(num_frames={num_frames}); set its num_frames to match")
                             else:
                                 clip = Clip.from_video(video, suite=name, task=task, sentence=scene.task,
-                                                       camera=camera, seed=seed, masks=_masks_of(video, scene, camera))
+                                                       camera=camera, seed=seed, masks=_masks_of(video))
                                 write_clip(path, clip)
                                 recorded.append(path)
                                 status = "recorded"

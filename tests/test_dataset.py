@@ -244,7 +244,7 @@ def test_record_writes_no_clip_of_a_failed_expert(tmp_path, testscene_suite, mon
 
     def future_with_expert_flag(self, camera, n, **options):
         video = original(self, camera, n, **options)
-        self.last_oracle_info = {"expert_success": self.seed != 101}      # the expert fails on seed 101
+        video.info["expert_success"] = self.seed != 101                    # the expert fails on seed 101
         return video
 
     monkeypatch.setattr(scene_cls, "oracle_future", future_with_expert_flag)
@@ -259,7 +259,7 @@ def test_record_writes_no_clip_of_a_failed_expert(tmp_path, testscene_suite, mon
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["expert_failed"] == 1 and manifest["recorded"] == 2
     assert [c["status"] for c in manifest["clips"]] == ["recorded", "expert-failed", "recorded"]
-    # a generated future (not an oracle's) is written whatever the scene says of its expert
+    # a generated future (not an oracle's) is written whatever its video says of the expert
     generated = record(testscene_suite, tmp_path / "other", generator=lambda sc, cam, n: sc.oracle_future(cam, n),
                        tasks=["slide"], cameras=["front"], seeds=[101], num_frames=3, progress=False)
     assert len(generated.recorded) == 1 and not generated.failed

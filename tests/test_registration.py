@@ -17,7 +17,7 @@ from partflow_registration.tracker import RegistrationTracker, rotation_angle_de
 
 from partflow.errors import ConfigError, DatasetError, InputError, PlanningError  # noqa: E402
 from partflow.geometry.camera import backproject, depth_to_points, sample_valid_depth, transform_points  # noqa: E402
-from partflow.types import CameraIntrinsics, PartMask, RGBDVideo  # noqa: E402
+from partflow.types import CameraIntrinsics, PartMask, RGBDVideo, Tracks  # noqa: E402
 
 K = CameraIntrinsics(fx=220.0, fy=220.0, cx=119.5, cy=89.5, width=240, height=180)
 BACKGROUND_M = 0.9
@@ -127,10 +127,10 @@ def lifted_errors(video: RGBDVideo, tracks, queries: np.ndarray, poses) -> list[
     return out
 
 
-def pose_errors(tracker: RegistrationTracker, poses) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame: the mean distance (m) between the part's frame-0 surface carried by the estimated and by the true
-    motion, and the rotation error (degrees)."""
-    est = tracker.last_info["poses_camera"]
+def pose_errors(tracks: Tracks, poses) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: the mean distance (m) between the part's frame-0 surface carried by the estimated motion (the
+    tracker's ``info["poses_camera"]``) and by the true motion, and the rotation error (degrees)."""
+    est = tracks.info["poses_camera"]
     corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * 0.03
     pts = transform_points(poses[0], corners)
     dist, rot = [], []
@@ -160,14 +160,14 @@ def test_recovers_a_rigid_motion_of_a_textureless_box(params):
     tracker = RegistrationTracker(RegistrationParams(**params))
     tracks = tracker.track(video, queries, PartMask(mask=video.masks[0]))
     assert tracks.points.shape == (6, len(queries), 2) and tracks.source.startswith("registration")
-    dist, rot = pose_errors(tracker, poses)
+    dist, rot = pose_errors(tracks, poses)
     assert dist.max() < 0.002 and rot.max() < 1.0, (dist, rot)
     errors = lifted_errors(video, tracks, queries, poses)
     for n, err in enumerate(errors):
         assert tracks.visible[n].mean() > 0.85, n
         assert np.median(err) < 0.002 and np.percentile(err, 90) < 0.005, (n, np.median(err))
     assert np.array_equal(tracks.points[0], queries) and tracks.visible[0].all()
-    assert all(f["rotation_kept"] for f in tracker.last_info["frames"][1:])  # the guard keeps a real turn
+    assert all(f["rotation_kept"] for f in tracks.info["frames"][1:])  # the guard keeps a real turn
 
 
 def _translating(part: str) -> tuple[list[np.ndarray], str, tuple]:
@@ -189,9 +189,9 @@ def test_a_pure_translation_is_not_reported_as_a_rotation(part, method):
     queries = queries_of(video.masks[0], every=1)
     tracker = RegistrationTracker(RegistrationParams(method=method))
     tracks = tracker.track(video, queries, PartMask(mask=video.masks[0]))
-    est = tracker.last_info["poses_camera"]
+    est = tracks.info["poses_camera"]
     assert max(rotation_angle_deg(t[:3, :3]) for t in est) < 0.01  # no rotation at all: the guard held it
-    assert not any(f["rotation_kept"] for f in tracker.last_info["frames"][1:])
+    assert not any(f["rotation_kept"] for f in tracks.info["frames"][1:])
     truth = np.array([(b @ np.linalg.inv(poses[0]))[:3, 3] for b in poses])
     assert np.abs(est[:, :3, 3] - truth).max() < 0.003
     assert tracks.visible[1:].mean() > 0.8
@@ -204,8 +204,8 @@ def test_without_the_guard_icp_spins_a_pressed_button():
     poses, shape, size = _translating("button")
     video = render(poses, shape, size)
     tracker = RegistrationTracker(RegistrationParams(method="point-to-plane", rotation_guard=False))
-    tracker.track(video, queries_of(video.masks[0]), PartMask(mask=video.masks[0]))
-    assert max(rotation_angle_deg(t[:3, :3]) for t in tracker.last_info["poses_camera"]) > 1.0
+    tracks = tracker.track(video, queries_of(video.masks[0]), PartMask(mask=video.masks[0]))
+    assert max(rotation_angle_deg(t[:3, :3]) for t in tracks.info["poses_camera"]) > 1.0
 
 
 def test_a_slow_turn_shows_in_steps_within_the_margin():
@@ -213,11 +213,11 @@ def test_a_slow_turn_shows_in_steps_within_the_margin():
     poses = trajectory(BOX_START, about(centre, rotation([0, 1, 0], 1.0)), frames=9)  # 1 degree a frame
     video = render(poses)
     tracker = RegistrationTracker(RegistrationParams())
-    tracker.track(video, queries_of(video.masks[0]), PartMask(mask=video.masks[0]))
-    dist, rot = pose_errors(tracker, poses)
+    tracks = tracker.track(video, queries_of(video.masks[0]), PartMask(mask=video.masks[0]))
+    dist, rot = pose_errors(tracks, poses)
     assert rot.max() < 2.5 and rot[-1] < 2.5  # at most the turn that lowers the RMSE by the 1 mm margin
     assert dist.max() < 0.002
-    assert any(f["rotation_kept"] for f in tracker.last_info["frames"][1:])
+    assert any(f["rotation_kept"] for f in tracks.info["frames"][1:])
 
 
 def test_occluded_queries_and_a_lost_part_are_invisible():
@@ -238,7 +238,7 @@ def test_occluded_queries_and_a_lost_part_are_invisible():
     masks[4] = False  # the part vanishes from frame 4's mask: lost from there on
     lost = RGBDVideo(rgb=video.rgb, depth=video.depth, intrinsics=K, world_from_camera=np.eye(4), masks=masks)
     tracks = tracker.track(lost, queries, PartMask(mask=video.masks[0]))
-    assert tracker.last_info["lost_at"] == 4
+    assert tracks.info["lost_at"] == 4
     assert tracks.visible[:4].any(axis=1).all() and not tracks.visible[4:].any()
     assert np.all(np.isfinite(tracks.points))
 
@@ -336,9 +336,9 @@ def test_retrieval_moves_the_nearest_demo_onto_the_current_part(demos, task):
     clips = [read_clip(p) for p in list_clips(root, tasks=[task])]
     starts = [_centroid(c.depth[0], c.masks[0], c.intrinsics, c.world_from_camera) for c in clips]
     nearest = clips[int(np.argmin([np.linalg.norm(s - here) for s in starts]))]
-    assert generator.last_info["demo"] == str(nearest.path)
+    assert video.info["demo"] == str(nearest.path)
     offset = here - _centroid(nearest.depth[0], nearest.masks[0], nearest.intrinsics, nearest.world_from_camera)
-    np.testing.assert_allclose(generator.last_info["offset"], offset, atol=1e-9)
+    np.testing.assert_allclose(video.info["offset"], offset, atol=1e-9)
     for k in range(1, video.num_frames):
         assert video.masks[k].sum() > 0.8 * nearest.masks[k].sum()
         got = _centroid(video.depth[k], video.masks[k], video.intrinsics, video.world_from_camera)
@@ -362,8 +362,8 @@ def test_retrieval_resamples_and_feeds_the_registration_tracker(demos):
     generator = RetrievalGenerator(RetrievalParams(data=str(root)))
     video = generator.generate(obs, scene.task, part)
     scene.close()
-    clip = read_clip(generator.last_info["demo"])
-    shift = pose(t=np.asarray(generator.last_info["offset"]))
+    clip = read_clip(video.info["demo"])
+    shift = pose(t=np.asarray(video.info["offset"]))
     tracker = RegistrationTracker(RegistrationParams())
     queries = queries_of(part.mask, every=2)
     tracks = tracker.track(video, queries, part)
@@ -373,7 +373,7 @@ def test_retrieval_resamples_and_feeds_the_registration_tracker(demos):
     x0 = backproject(q, sample_valid_depth(video.depth[0], q), video.intrinsics, wfc)
     for n in range(1, video.num_frames):  # the demo's own motion, moved by the offset
         demo_motion = shift @ clip.part_poses[n] @ np.linalg.inv(clip.part_poses[0]) @ np.linalg.inv(shift)
-        est = wfc @ tracker.last_info["poses_camera"][n] @ np.linalg.inv(wfc)
+        est = wfc @ tracks.info["poses_camera"][n] @ np.linalg.inv(wfc)
         err = np.linalg.norm(transform_points(est, x0) - transform_points(demo_motion, x0), axis=1).mean()
         assert err < 0.01, (n, err)
 
@@ -409,9 +409,9 @@ def test_retrieval_can_leave_files_out(demos):
     scene, obs, part = _current(suite, "slide")
     generator = RetrievalGenerator(RetrievalParams(data=str(root)))
     first = generator.generate(obs, scene.task, part)
-    nearest = generator.last_info["demo"]
+    nearest = first.info["demo"]
     second = generator.retrieve(obs, scene.task, part, exclude=[nearest])
-    assert generator.last_info["demo"] != nearest and generator.last_info["candidates"] == 2
+    assert second.info["demo"] != nearest and second.info["candidates"] == 2
     assert not np.array_equal(first.depth[-1], second.depth[-1])
     with pytest.raises(DatasetError, match="is left once 3 excluded file"):
         generator.retrieve(obs, scene.task, part, exclude=list_clips(root, tasks=["slide"]))
@@ -427,13 +427,13 @@ def test_retrieval_bends_the_demo_onto_a_goal(demos):
     scene, obs, part = _current(suite, "slide")
     generator = RetrievalGenerator(RetrievalParams(data=str(root)))
     plain = generator.generate(obs, scene.task, part)
-    demo = generator.last_info["demo"]
+    demo = plain.info["demo"]
     cents = [_centroid(plain.depth[k], plain.masks[k], plain.intrinsics, plain.world_from_camera)
              for k in range(plain.num_frames)]
     correction = np.array([0.03, -0.02, 0.01])
     bent = generator.retrieve(obs, scene.task, part, goal=cents[-1] + correction)
-    assert generator.last_info["demo"] == demo
-    np.testing.assert_allclose(generator.last_info["goal_correction"], correction, atol=0.004)
+    assert bent.info["demo"] == demo and "goal_correction" not in plain.info
+    np.testing.assert_allclose(bent.info["goal_correction"], correction, atol=0.004)
     np.testing.assert_array_equal(bent.depth[0], obs.depth)
     moved = [np.linalg.norm(_centroid(bent.depth[k], bent.masks[k], bent.intrinsics, bent.world_from_camera)
                             - cents[k]) for k in range(bent.num_frames)]

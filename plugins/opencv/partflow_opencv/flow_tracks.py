@@ -51,12 +51,13 @@ def _sample_flow(flow: np.ndarray, px: np.ndarray) -> np.ndarray:
 
 
 class FlowTracker(Tracker):
-    """Optical-flow tracks of the queries, checked against depth, masks and the fitted rigid motion."""
+    """Optical-flow tracks of the queries, checked against depth, masks and the fitted rigid motion.
+
+    The returned :attr:`Tracks.info` holds the camera-frame motions per frame (``motions_camera``) and the tracks
+    ``reseeded`` and ``rejected`` per frame."""
 
     def __init__(self, params: FlowTrackerParams | None = None) -> None:
         super().__init__(params or FlowTrackerParams())
-        self.last_info: dict[str, object] = {}
-        """Diagnostics of the last call: camera-frame motions per frame, tracks re-seeded and rejected per frame."""
 
     # ------------------------------------------------------------------------------------------------------------------
     def track(self, video: RGBDVideo, queries: np.ndarray, mask: PartMask) -> Tracks:
@@ -134,8 +135,8 @@ class FlowTracker(Tracker):
             motions.append(motion)
             points[i] = np.where(ok[:, None], nxt, 0.0)
             visible[i] = ok
-        self.last_info = {"motions_camera": np.stack(motions), "reseeded": reseeded, "rejected": rejected}
-        return Tracks(points=points, visible=visible, source=f"flow ({p.flow})")
+        info = {"motions_camera": np.stack(motions), "reseeded": reseeded, "rejected": rejected}
+        return Tracks(points=points, visible=visible, source=f"flow ({p.flow})", info=info)
 
     # ------------------------------------------------------------------------------------------------------------------
     def _step(self, prev: np.ndarray, cur: np.ndarray, pts: np.ndarray, guess: np.ndarray,

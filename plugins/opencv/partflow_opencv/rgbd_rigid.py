@@ -246,12 +246,14 @@ class _Result:
 
 
 class RGBDRigidTracker(Tracker):
-    """Estimates the tracked region's rigid motion by dense RGB-D alignment and projects the queries with it."""
+    """Estimates the tracked region's rigid motion by dense RGB-D alignment and projects the queries with it.
+
+    The returned :attr:`Tracks.info` holds the camera-frame motions per frame (``motions_camera``), the alignment
+    ``scores``, the ``restarts`` used, the frame the region was lost at (``lost_at``, None if never), the pyramid
+    ``levels`` and the number of ``model_points``."""
 
     def __init__(self, params: RGBDRigidParams | None = None) -> None:
         super().__init__(params or RGBDRigidParams())
-        self.last_info: dict[str, object] = {}
-        """Diagnostics of the last call: camera-frame motions per frame, alignment scores, restarts used."""
 
     # ------------------------------------------------------------------------------------------------------------------
     def track(self, video: RGBDVideo, queries: np.ndarray, mask: PartMask) -> Tracks:
@@ -370,9 +372,9 @@ class RGBDRigidTracker(Tracker):
         points[0] = queries
         visible[0] = ok0
         motions += [motions[-1]] * (n - len(motions))  # (after a loss: the last estimate, every query invisible)
-        self.last_info = {"motions_camera": np.stack(motions), "scores": scores, "restarts": restarts,
-                          "lost_at": lost_at if lost_at < n else None, "levels": levels, "model_points": len(model)}
-        return Tracks(points=points, visible=visible, source="rgbd-rigid")
+        info = {"motions_camera": np.stack(motions), "scores": scores, "restarts": restarts,
+                "lost_at": lost_at if lost_at < n else None, "levels": levels, "model_points": len(model)}
+        return Tracks(points=points, visible=visible, source="rgbd-rigid", info=info)
 
     # ------------------------------------------------------------------------------------------------------------------
     @staticmethod

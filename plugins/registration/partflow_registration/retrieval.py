@@ -110,7 +110,8 @@ def splat(points: np.ndarray, colours: np.ndarray, rgb: np.ndarray, depth: np.nd
 
 class RetrievalGenerator(VideoGenerator):
     """The nearest recorded demonstration of the task and camera, its part moved onto the current one (see the module
-    docstring). ``last_info`` says which demo the last :meth:`generate` used, the offset and the frames taken."""
+    docstring). The returned :attr:`RGBDVideo.info` says which demo it used (``demo``), the ``offset`` and the ``frames``
+    taken, and with a goal the ``goal_correction``."""
 
     def __init__(self, params: RetrievalParams | None = None) -> None:
         if params is None:
@@ -118,7 +119,6 @@ class RetrievalGenerator(VideoGenerator):
                               "demonstrations recorded by `partflow record`")
         super().__init__(params)
         self._index: dict[Path, _Entry] = {}
-        self.last_info: dict[str, Any] = {}
 
     # ------------------------------------------------------------------------------------------------------------------
     # the dataset
@@ -267,10 +267,10 @@ class RetrievalGenerator(VideoGenerator):
             rel = best.path.relative_to(root).as_posix()
         except ValueError:
             rel = str(best.path)
-        self.last_info = {"demo": str(best.path), "distance_m": float(min(dists)), "offset": offset.tolist(),
-                          "frames": picks, "candidates": len(candidates)}
+        info: dict[str, Any] = {"demo": str(best.path), "distance_m": float(min(dists)), "offset": offset.tolist(),
+                                "frames": picks, "candidates": len(candidates)}
         if goal is not None:
-            self.last_info["goal_correction"] = (shifts[-1] - offset).tolist()
+            info["goal_correction"] = (shifts[-1] - offset).tolist()
         return RGBDVideo(rgb=rgb, depth=depth, intrinsics=observation.intrinsics,
                          world_from_camera=observation.world_from_camera, masks=masks, source=f"retrieval (demo {rel})",
-                         oracle=False)
+                         oracle=False, info=info)

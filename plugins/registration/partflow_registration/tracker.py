@@ -123,11 +123,11 @@ class _Alignment:
 
 class RegistrationTracker(Tracker):
     """Point-cloud registration (open3d ICP) of the video's part masks frame by frame, with a rotation guard; see the
-    module docstring. ``last_info`` holds per-frame diagnostics of the last :meth:`track` call."""
+    module docstring. The returned :attr:`Tracks.info` holds per-frame diagnostics (``frames``), the frame the part was lost
+    at (``lost_at``), the camera-frame poses (``poses_camera``) and the scale used."""
 
     def __init__(self, params: RegistrationParams | None = None) -> None:
         super().__init__(params or RegistrationParams())
-        self.last_info: dict[str, Any] = {}
         self._radius = self.params.normal_radius_m
         """Normal radius and correspondence distance of the video being tracked (see :meth:`_set_scale`)."""
         self._dist = self.params.max_correspondence_m
@@ -364,9 +364,9 @@ class RegistrationTracker(Tracker):
         while len(poses) < video.num_frames:  # lost: hold the last pose (the points there are invisible anyway)
             poses.append(poses[-1])
         tracks = self._carry(video, queries, np.stack(poses), lost_at)
-        self.last_info = {"frames": frames, "lost_at": lost_at, "poses_camera": np.stack(poses), "spacing_m": spacing,
-                          "normal_radius_m": self._radius, "max_correspondence_m": self._dist,
-                          "seconds": time.perf_counter() - t_start}
+        tracks.info = {"frames": frames, "lost_at": lost_at, "poses_camera": np.stack(poses), "spacing_m": spacing,
+                       "normal_radius_m": self._radius, "max_correspondence_m": self._dist,
+                       "seconds": time.perf_counter() - t_start}
         return tracks
 
     def _carry(self, video: RGBDVideo, queries: np.ndarray, poses: np.ndarray, lost_at: int | None) -> Tracks:

@@ -110,6 +110,11 @@ class TestScene(Scene):
         self._noise_rng = np.random.default_rng([seed, 1])
         self.set_progress(0.0)
 
+    @property
+    def max_steps(self) -> int:
+        """0: the scene holds no robot, so no control step is ever taken in it."""
+        return 0
+
     def observe(self, camera: str = "front") -> Observation:
         """RGB, metric z-depth (0 where nothing is hit), geom-id segmentation (-1 off geoms) and calibration."""
         rgb, depth, seg = self._render(camera)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import weakref
 
 from partflow.errors import ConfigError
-from partflow.interfaces import Suite
+from partflow.interfaces import Embodiment, Suite
 from partflow_testscene.motion import TASKS
 from partflow_testscene.params import TestSceneParams
 from partflow_testscene.scene import TestScene
@@ -26,8 +26,11 @@ class TestSceneSuite(Suite):
         """``("hinge", "slide", "lift")``."""
         return TASKS
 
-    def make_scene(self, task: str) -> TestScene:
-        """A scene of ``task``, reset with ``params.seed``; close it (or use it as a context manager) when done."""
+    def make_scene(self, task: str, embodiment: Embodiment | None = None) -> TestScene:
+        """A scene of ``task``, reset with ``params.seed``; close it (or use it as a context manager) when done.
+
+        The scenes hold no robot (:meth:`robot_support` is None): an ``embodiment`` is not placed in them (it may still
+        plan, its IK runs on its own model), and their :attr:`~partflow.interfaces.Scene.driver` is a ConfigError."""
         if task not in TASKS:
             raise ConfigError(f"unknown testscene task {task!r}; tasks are {', '.join(TASKS)}")
         scene = TestScene(task, self.params)
