@@ -7,7 +7,7 @@ World frame: the floor is z = 0, the table top is at :data:`TABLE_TOP`; the robo
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,6 +30,8 @@ class Placed:
 
     model: ObjectModel
     pose: np.ndarray
+    texture: int = 0
+    """Which speckle texture perception draws it with (:data:`partflow_tabletop.twin.TEXTURES`)."""
 
 
 @dataclass(frozen=True)
@@ -90,8 +92,17 @@ def _two_spots(rng: np.random.Generator, gap: float) -> tuple[np.ndarray, np.nda
 
 
 def make_layout(task: str, seed: int) -> Layout:
-    """The layout of ``task`` for ``seed`` (a task name of :data:`TASK_NAMES`)."""
+    """The layout of ``task`` for ``seed`` (a task name of :data:`TASK_NAMES`): objects, sizes, colours, handle
+    shape, poses and each object's texture."""
+    if task not in TASK_NAMES:
+        raise ValueError(f"unknown task {task!r}; tasks: {list(TASK_NAMES)}")
     rng = np.random.default_rng([int(seed), TASK_NAMES.index(task)])
+    layout = _draw(task, int(seed), rng)
+    textured = tuple(replace(p, texture=int(rng.integers(3))) for p in layout.objects)
+    return replace(layout, objects=textured)
+
+
+def _draw(task: str, seed: int, rng: np.random.Generator) -> Layout:
     statics = _statics(rng)
     if task in ("open-drawer", "open-door"):
         door = task == "open-door"

@@ -33,7 +33,7 @@ class TabletopParams:
     """Seconds of simulated time per control step (the same in every simulator)."""
     timestep: float = 0.002
     """Physics time step in seconds; ``control_dt`` must be a whole number of them."""
-    settle_s: float = 1.0
+    settle_s: float = 0.5
     """Seconds the objects settle on the table at every reset (before the robot is placed)."""
     max_depth: float = 5.0
     """Depth beyond this many metres (and background) is reported as 0 (no measurement)."""

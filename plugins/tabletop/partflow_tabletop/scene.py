@@ -9,7 +9,10 @@ with any robot or none, and the same within about a millimetre in every simulato
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import time
+import weakref
 from typing import Any
 
 import numpy as np
@@ -25,6 +28,24 @@ from partflow_tabletop.motions import scripted_motion
 from partflow_tabletop.params import TabletopParams
 from partflow_tabletop.state import KinematicState, PhysicsWorld
 from partflow_tabletop.twin import RenderTwin
+
+_LIVE_SCENES: weakref.WeakSet[TabletopScene] = weakref.WeakSet()
+_ATEXIT = []
+
+
+def _close_live_scenes() -> None:
+    """Close scenes still open at exit, before MuJoCo's EGL display goes (its atexit runs after ours)."""
+    for scene in list(_LIVE_SCENES):
+        with contextlib.suppress(Exception):  # best effort at interpreter exit
+            scene.close()
+
+
+def _track(scene: TabletopScene) -> None:
+    _LIVE_SCENES.add(scene)
+    if not _ATEXIT:  # registered after the first GL context exists, so that it runs before eglTerminate (LIFO)
+        atexit.register(_close_live_scenes)
+        _ATEXIT.append(True)
+
 
 ORACLE_OPTIONS = ("spacing",)
 """Keyword options :meth:`TabletopScene.oracle_future` accepts (``spacing``: ``motion`` or ``uniform``; the scripted
@@ -98,8 +119,11 @@ class TabletopScene(Scene):
         if slot is not None:
             self._driver = self.embodiment.connect(world, slot)
             self._driver.home()
-        self._twin = RenderTwin(layout.objects, CAMERAS, self.params.width, self.params.height,
-                                self.params.max_depth)
+        if self._twin is None or not self._twin.reload(layout.objects):
+            self._close_twin()
+            self._twin = RenderTwin(layout.objects, CAMERAS, self.params.width, self.params.height,
+                                    self.params.max_depth)
+            _track(self)
         self.last_oracle_info = {}
         self.last_reset_s = time.perf_counter() - t0
 
@@ -197,20 +221,27 @@ class TabletopScene(Scene):
 
     # --- life cycle
     def close(self) -> None:
+        """Release the physics world and the render twin's GL context (idempotent; a closed scene raises
+        :class:`~partflow.errors.SceneClosedError` when used)."""
         if self._closed:
             return
         self._closed = True
-        self._release()
+        _LIVE_SCENES.discard(self)
+        try:
+            self._release()
+        finally:
+            self._close_twin()
 
     def _release(self) -> None:
-        twin, world = self._twin, self.world
-        self._twin, self.world, self._driver = None, None, None
-        try:
-            if twin is not None:
-                twin.close()
-        finally:
-            if world is not None:
-                world.close()
+        """Drop the episode's world and driver (the twin is kept: the next layout may reuse it)."""
+        world, self.world, self._driver = self.world, None, None
+        if world is not None:
+            world.close()
+
+    def _close_twin(self) -> None:
+        twin, self._twin = self._twin, None
+        if twin is not None:
+            twin.close()
 
     def _check_open(self) -> None:
         if self._closed:

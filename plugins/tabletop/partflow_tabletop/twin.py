@@ -21,12 +21,27 @@ _FLIP_YZ = np.diag([1.0, -1.0, -1.0])
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
 
 
-def add_geom(body: mujoco.MjsBody, g: Geom, name: str, group: int = 0) -> mujoco.MjsGeom:
+def add_geom(body: mujoco.MjsBody, g: Geom, name: str, group: int = 0, material: str = "") -> mujoco.MjsGeom:
     """Add primitive ``g`` to a spec body (MuJoCo sizes: box half extents; cylinder radius, half length)."""
     kind = mujoco.mjtGeom.mjGEOM_BOX if g.kind == "box" else mujoco.mjtGeom.mjGEOM_CYLINDER
-    size = list(g.size) + [0.0] * (3 - len(g.size))
-    return body.add_geom(name=name, type=kind, size=size, pos=list(g.pos), quat=list(quat_wxyz(rpy_matrix(g.rpy))),
-                         rgba=list(g.rgba), group=group)
+    return body.add_geom(name=name, type=kind, size=_size(g), pos=list(g.pos), quat=list(quat_wxyz(rpy_matrix(g.rpy))),
+                         rgba=list(g.rgba), group=group, material=material)
+
+
+def _size(g: Geom) -> list[float]:
+    return [float(v) for v in g.size] + [0.0] * (3 - len(g.size))
+
+
+TEXTURES = ((0.10, 0.55), (0.25, 0.70), (0.05, 0.35))
+"""Speckle textures objects are drawn with (fraction of marked texels, brightness of the marks), picked per seed."""
+_RGB = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
+
+
+def _add_textures(spec: mujoco.MjSpec) -> None:
+    for k, (fraction, mark) in enumerate(TEXTURES):
+        spec.add_texture(name=f"speckle{k}", type=mujoco.mjtTexture.mjTEXTURE_CUBE,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT, mark=mujoco.mjtMark.mjMARK_RANDOM,
+                         random=fraction, rgb1=[1.0, 1.0, 1.0], markrgb=[mark] * 3, width=64, height=64)
 
 
 def add_camera(world: mujoco.MjsBody, cam: CameraSpec) -> None:
@@ -42,6 +57,12 @@ def add_floor_and_light(world: mujoco.MjsBody) -> None:
     world.add_light(pos=[-0.6, 0.6, 2.0], dir=[0.4, -0.3, -1.0], diffuse=[0.35, 0.35, 0.35], castshadow=False)
 
 
+def signature(objects: tuple[Placed, ...]) -> tuple:
+    """What fixes a twin's model structure: every object link and the kind and role of each of its geoms."""
+    return tuple((p.model.name, k.name, tuple((g.kind, g.role) for g in k.geoms)) for p in objects
+                 for k in p.model.links)
+
+
 class RenderTwin:
     """Mocap bodies, one per object link, carrying that link's geoms; :meth:`set_poses` then :meth:`render`."""
 
@@ -49,7 +70,8 @@ class RenderTwin:
                  max_depth: float) -> None:
         spec = mujoco.MjSpec()
         add_floor_and_light(spec.worldbody)
-        self._bodies: dict[tuple[str, str], int] = {}
+        _add_textures(spec)
+        self.signature = signature(objects)
         names: dict[tuple[str, str], str] = {}
         self._geoms: dict[tuple[str, str, str], list[str]] = {}
         for placed in objects:
@@ -59,7 +81,9 @@ class RenderTwin:
                 names[key] = body.name
                 for i, g in enumerate(link.geoms):
                     gname = f"{key[0]}/{key[1]}/{i}"
-                    add_geom(body, g, gname)
+                    material = spec.add_material(name=gname, rgba=list(g.rgba))
+                    material.textures[_RGB] = f"speckle{placed.texture % len(TEXTURES)}"
+                    add_geom(body, g, gname, material=gname)
                     self._geoms.setdefault((*key, ""), []).append(gname)
                     if g.role:
                         self._geoms.setdefault((*key, g.role), []).append(gname)
@@ -82,6 +106,25 @@ class RenderTwin:
                               "before mujoco is first imported") from exc
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+
+    def reload(self, objects: tuple[Placed, ...]) -> bool:
+        """Take another layout's sizes, colours and textures in place (no new GL context) when its objects have the
+        same links and geoms as this twin's; False (nothing changed) when they do not."""
+        if signature(objects) != self.signature:
+            return False
+        m = self.model
+        for placed in objects:
+            for link in placed.model.links:
+                for i, g in enumerate(link.geoms):
+                    gid = m.geom(f"{placed.model.name}/{link.name}/{i}").id
+                    m.geom_size[gid] = _size(g)
+                    m.geom_pos[gid] = g.pos
+                    m.geom_quat[gid] = quat_wxyz(rpy_matrix(g.rpy))
+                    m.geom_rbound[gid] = float(np.linalg.norm(g.size))
+                    mat = int(m.geom_matid[gid])
+                    m.mat_rgba[mat] = g.rgba
+                    m.mat_texid[mat, _RGB] = m.texture(f"speckle{placed.texture % len(TEXTURES)}").id
+        return True
 
     def geom_ids(self, obj: str, link: str, role: str = "") -> np.ndarray:
         """Segmentation ids of ``obj``'s ``link`` (only the geoms tagged ``role``, when given)."""
