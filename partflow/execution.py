@@ -191,8 +191,8 @@ class ExecutionPolicy:
             raise _Stop(ExecutionOutcome.SUCCESS)
 
     def _command(self) -> np.ndarray:
-        """The flange pose last commanded, or the flange's pose before the first step."""
-        return (self.s.target if self.s.target is not None else self.driver.ee_pose()).copy()
+        """The flange pose last commanded, or before this plan's first step the driver's :meth:`commanded_pose`."""
+        return (self.s.target if self.s.target is not None else self.driver.commanded_pose()).copy()
 
     def _move(self, target: np.ndarray, step_m: float, check_stall: bool = False) -> None:
         """Screw-interpolate the command from where it is to ``target``."""

@@ -220,6 +220,12 @@ class RobotDriver(ABC):
     def command_pose(self, pose: np.ndarray) -> None:
         """Set the flange's world-pose target for the coming steps."""
 
+    def commanded_pose(self) -> np.ndarray:
+        """The flange pose the robot is held at now, where each plan's moves start: :meth:`ee_pose` by default. A
+        driver whose flange hangs on a soft drive (a mocap weld that leaves it lagging) returns its last command, so
+        a new plan does not pull the command back onto the lagging flange."""
+        return self.ee_pose()
+
     @abstractmethod
     def command_gripper(self, width: float) -> None:
         """Open the end effector to ``width`` metres between the fingers; 0 closes it (with its grip force)."""
