@@ -1,4 +1,5 @@
-"""The Meta-World suite plugin: parts, robot-less upright renders, the camera model, seeding, mocap stepping, the oracle."""
+"""The Meta-World suite plugin: parts, robot-less upright renders, the camera model, seeding, the host (mocap
+stepping) and the adopted Sawyer's driver, the oracle."""
 
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ import mujoco  # noqa: E402
 import numpy as np
 import partflow_metaworld  # noqa: F401
 import pytest
+from partflow_metaworld.host import UNBOUNDED_M, MetaWorldHost  # noqa: E402
 from partflow_metaworld.params import MetaWorldParams  # noqa: E402
-from partflow_metaworld.suite import VISUAL_GROUPS, MetaWorldScene, MetaWorldSuite  # noqa: E402
+from partflow_metaworld.suite import SAWYER, VISUAL_GROUPS, MetaWorldScene, MetaWorldSuite  # noqa: E402
 from partflow_metaworld.tasks import TASKS  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
@@ -27,6 +29,7 @@ from partflow.errors import (  # noqa: E402
     is_planning_outcome,
 )
 from partflow.plugins import load_plugins  # noqa: E402
+from partflow.robots import Meeting, Simulator, UnsupportedPairError  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 ORACLE_CONFIG = REPO / "examples" / "metaworld-oracle.toml"
@@ -242,6 +245,22 @@ def test_step_mocap_counts_steps_and_stops_at_the_cap() -> None:
         scene.observe("corner")
 
 
+def test_success_after_a_step_is_that_steps_flag_until_the_state_changes(scenes) -> None:
+    scene = scenes("handle-press")
+    host = scene.host
+    assert host.step_success() is None  # nothing stepped since the reset: success() evaluates the state
+    handle = scene.tracked_pose()[:3, 3]
+    for _ in range(60):  # press the handle down with the closed fingers
+        scene.step_mocap(handle + [0.0, 0.0, 0.02], np.array([1.0, 0.0, 1.0, 0.0]), gripper=1.0)
+        assert host.step_success() == bool(scene.last_info["success"]) == scene.success()
+    evaluated = scene.success()
+    scene.data.qvel[:] += 0.01  # anything that changes the state ends the shortcut
+    assert host.step_success() is None and scene.success() == evaluated
+    scene.oracle_future("corner", 2, horizon=3, stop_at_success=False)  # restores the state bit for bit
+    scene.step_mocap(scene.mocap_pose()[0])
+    assert host.step_success() is not None
+
+
 @pytest.mark.filterwarnings("ignore:Constant\\(s\\) may be too high:UserWarning")
 def test_success_is_metaworlds_flag(scenes) -> None:
     from metaworld.policies import ENV_POLICY_MAP
@@ -256,6 +275,54 @@ def test_success_is_metaworlds_flag(scenes) -> None:
         if info["success"]:
             break
     assert scene.success() and 0 < scene.steps_taken < 150
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the robot: a resident Sawyer that embodiments adopt through a typed host
+
+
+def test_scenes_offer_the_resident_sawyer_through_a_mujoco_host(suite: MetaWorldSuite, scenes) -> None:
+    assert MetaWorldSuite.offers == (SAWYER,) and suite.robot_support() == SAWYER
+    assert (SAWYER.simulator, SAWYER.meeting, SAWYER.robot) == (Simulator.MUJOCO, Meeting.ADOPT, "metaworld-sawyer")
+    scene = scenes("door-open")
+    host = scene.host
+    assert isinstance(host, MetaWorldHost) and host.model is scene.model and host.data is scene.data
+    assert host.control_dt == pytest.approx(scene.dt) and host.max_steps == scene.max_steps
+    with pytest.raises(UnsupportedPairError, match="resident"):
+        host.spec  # noqa: B018 - no build phase to insert a robot into
+    workspace = host.workspace  # the above-table box: the task's floor, finite stand-ins for the open sides
+    assert workspace.low[2] == pytest.approx(scene.mocap_bounds[0][2])
+    assert workspace.low[:2] == (-UNBOUNDED_M, -UNBOUNDED_M) and workspace.high == (UNBOUNDED_M,) * 3
+    with pytest.raises(ConfigError, match="without an embodiment"):
+        scene.driver  # noqa: B018
+    steps = scene.steps_taken
+    host.set_mocap_target(scene.mocap_pose()[0] + [0.0, 0.0, 0.05])
+    host.set_gripper(5.0)  # clipped to +1
+    host.step()
+    assert scene.steps_taken == steps + 1 and "success" in host.last_info
+    with pytest.raises(InputError, match="quaternion"):
+        host.set_mocap_target(np.zeros(3), np.zeros(4))
+    with pytest.raises(InputError, match="gripper"):
+        host.set_gripper(float("nan"))
+
+
+def test_a_scene_made_with_the_sawyer_connects_a_new_driver_at_every_reset(registry) -> None:
+    sawyer = registry.get("embodiment", "sawyer").build()
+    with MetaWorldSuite().make_scene("faucet-open", sawyer) as scene:
+        first = scene.driver
+        np.testing.assert_allclose(first.ee_pose(), scene.hand_pose())
+        first.command_pose(first.ee_pose())
+        first.step()
+        scene.reset(1)
+        assert scene.driver is not first and scene.steps_taken == 0
+        np.testing.assert_allclose(scene.driver.commanded_pose()[:3, 3], scene.mocap_pose()[0])
+
+
+def test_render_view_shows_the_robot(scenes) -> None:
+    scene = scenes("door-open")
+    view = scene.render_view("corner")
+    np.testing.assert_array_equal(view, scene.render_rgb("corner", show_robot=True))
+    assert np.mean(np.any(view != scene.observe("corner").rgb, axis=-1)) > 0.05
 
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -397,7 +464,8 @@ def test_close_is_idempotent_and_a_closed_scene_refuses_use(suite: MetaWorldSuit
     assert "closed" in repr(scene)
     for use in (lambda: scene.observe("corner"), lambda: scene.reset(0), lambda: scene.model, lambda: scene.data,
                 lambda: scene.env, lambda: scene.success(), lambda: scene.step_mocap(np.zeros(3)),
-                lambda: scene.oracle_future("corner", 2), lambda: scene.steps_taken, lambda: scene.render_rgb("corner")):
+                lambda: scene.oracle_future("corner", 2), lambda: scene.steps_taken, lambda: scene.render_rgb("corner"),
+                lambda: scene.host, lambda: scene.driver, lambda: scene.render_view("corner")):
         with pytest.raises(SceneClosedError, match="closed") as info:
             use()
         assert not is_planning_outcome(info.value), "using a closed scene is a fault, not a planning outcome"

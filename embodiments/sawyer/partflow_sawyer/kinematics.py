@@ -1,4 +1,8 @@
-"""Sawyer arm kinematics on Meta-World's MuJoCo model: forward kinematics of the hand and damped-least-squares IK."""
+"""Sawyer arm kinematics on Meta-World's MuJoCo model: forward kinematics of the hand and damped-least-squares IK.
+
+Pure: the kinematics run on a model of their own (:func:`standalone_model`, never an episode's) and on a private
+MjData that every solve puts back in :data:`HOME_JOINTS` first, so a solution depends only on its arguments. The
+Sawyer stands at the same place in every Meta-World scene, so hand poses are Meta-World world poses."""
 
 from __future__ import annotations
 
@@ -15,6 +19,9 @@ import mujoco  # noqa: E402
 
 ARM_JOINTS = tuple(f"right_j{i}" for i in range(7))
 HAND_BODY = "hand"
+HOME_JOINTS = np.array([1.889, -0.576, -0.977, 1.642, 0.943, 1.044, 2.293])
+"""The arm after Meta-World's reset with the hand at (0, 0.6, 0.2) pointing down (door-open, basketball, assembly,
+shelf-place; measured, rounded to mrad): the start of every IK solve, besides a caller's warm start."""
 
 
 def standalone_model() -> mujoco.MjModel:
@@ -43,9 +50,10 @@ class SawyerKinematics:
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
 
-    def set_base_state(self, qpos: np.ndarray) -> None:
-        """Copy an episode's full qpos (objects included) so FK/IK see the same scene configuration."""
-        self.data.qpos[:] = qpos
+    def home(self) -> None:
+        """Put the private data back in its home state (the model's qpos0, the arm at :data:`HOME_JOINTS`)."""
+        self.data.qpos[:] = self.model.qpos0
+        self.data.qpos[self.qpos_adr] = np.clip(HOME_JOINTS, self.lower, self.upper)
 
     def forward(self, joints: np.ndarray) -> np.ndarray:
         """World pose (4x4) of the hand for arm ``joints`` (7,)."""
@@ -75,11 +83,13 @@ class SawyerKinematics:
                 tol_deg: float = 1.0, max_iterations: int = 100, restarts: int = 4, damping: float = 0.02,
                 seed: int = 0, accept_m: float = 0.0, accept_deg: float = 0.0) -> np.ndarray:
         """Arm joints whose hand pose is within tolerance of ``target``; damped least squares on the 6D pose error
-        with joint limits, restarted from random configurations. When no start converges, the closest solution is
-        returned if it is within ``accept_m``/``accept_deg``; otherwise UnreachableError."""
+        with joint limits, from ``initial`` (when given), then from :data:`HOME_JOINTS`, then from ``restarts``
+        random configurations (seeded). When no start converges, the closest solution is returned if it is within
+        ``accept_m``/``accept_deg``; otherwise UnreachableError. Deterministic: no state carries over between calls."""
         target = np.asarray(target, dtype=np.float64)
         if target.shape != (4, 4) or not np.all(np.isfinite(target)):
             raise InputError(f"IK target must be a finite 4x4 pose, got shape {target.shape}")
+        self.home()
         rng = np.random.default_rng(seed)
         starts = [np.clip(initial, self.lower, self.upper)] if initial is not None else []
         starts.append(np.clip(self.data.qpos[self.qpos_adr].copy(), self.lower, self.upper))

@@ -56,8 +56,7 @@ class MetaWorldParams:
     """...or has turned this many degrees."""
 
     def __post_init__(self) -> None:
-        for key in ("width", "height"):
-            v = getattr(self, key)
+        for key, v in (("width", self.width), ("height", self.height)):
             if isinstance(v, bool) or not isinstance(v, int) or not MIN_IMAGE_SIZE <= v <= MAX_IMAGE_SIZE:
                 raise ValueError(f"{key} must be an integer number of pixels in {MIN_IMAGE_SIZE}..{MAX_IMAGE_SIZE}, "
                                  f"got {v!r}")

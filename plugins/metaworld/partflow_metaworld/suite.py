@@ -35,9 +35,11 @@ import numpy as np  # noqa: E402
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS  # noqa: E402
 from metaworld.policies import ENV_POLICY_MAP  # noqa: E402
 
-from partflow.errors import ConfigError, InputError, PlanningError, PluginError, SceneClosedError  # noqa: E402
-from partflow.interfaces import Scene, Suite  # noqa: E402
+from partflow.errors import ConfigError, InputError, PluginError, SceneClosedError  # noqa: E402
+from partflow.interfaces import Embodiment, Scene, Suite  # noqa: E402
+from partflow.robots import Meeting, RobotDriver, RobotSlot, Simulator, Support, check_support  # noqa: E402
 from partflow.types import CameraIntrinsics, Observation, RGBDVideo  # noqa: E402
+from partflow_metaworld.host import MetaWorldHost  # noqa: E402
 from partflow_metaworld.params import CAMERAS, MetaWorldParams  # noqa: E402
 from partflow_metaworld.tasks import TASKS, TaskSpec  # noqa: E402
 
@@ -53,9 +55,17 @@ ORACLE_OPTIONS = ("motion_threshold_m", "motion_threshold_deg", "motion_referenc
 
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
 _STATE_SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION)
-_POST_CONSTRAINT = ("cacc", "cfrc_int", "cfrc_ext")
+
+
+def _post_constraint(data: mujoco.MjData) -> dict[str, np.ndarray]:
+    """The outputs of ``mj_rnePostConstraint`` that ``mj_forward`` does not recompute (views into ``data``)."""
+    return {"cacc": data.cacc, "cfrc_int": data.cfrc_int, "cfrc_ext": data.cfrc_ext}
+
 _FLIP_YZ = np.diag([1.0, -1.0, -1.0])
 _ROT_Z_180 = np.array([0.0, 0.0, 0.0, 1.0])  # (w, x, y, z)
+
+SAWYER = Support(Simulator.MUJOCO, Meeting.ADOPT, "metaworld-sawyer")
+"""How a robot meets a Meta-World scene: it adopts the resident Sawyer, in MuJoCo."""
 
 
 _LIVE_SCENES: weakref.WeakSet[MetaWorldScene] = weakref.WeakSet()
@@ -98,7 +108,10 @@ def _rotation_angle_deg(r: np.ndarray) -> float:
 
 
 class MetaWorldSuite(Suite):
-    """The paper's 11 Meta-World v3 tasks (:data:`partflow_metaworld.tasks.TASKS`)."""
+    """The paper's 11 Meta-World v3 tasks (:data:`partflow_metaworld.tasks.TASKS`); an embodiment adopts the
+    resident Sawyer (:data:`SAWYER`)."""
+
+    offers = (SAWYER,)
 
     def __init__(self, params: MetaWorldParams | None = None) -> None:
         super().__init__(params if params is not None else MetaWorldParams())
@@ -108,49 +121,57 @@ class MetaWorldSuite(Suite):
         """Task names: ``door-open``, ``door-close``, ``basketball``, ... (``-v3`` names are accepted too)."""
         return tuple(TASKS)
 
-    def make_scene(self, task: str) -> MetaWorldScene:
-        """A scene of ``task``, already reset with seed 0 (call :meth:`MetaWorldScene.reset` to pick the episode)."""
+    def robot_support(self) -> Support:
+        """Every Meta-World scene holds its Sawyer: embodiments adopt it."""
+        return SAWYER
+
+    def make_scene(self, task: str, embodiment: Embodiment | None = None) -> MetaWorldScene:
+        """A scene of ``task``, already reset with seed 0 (call :meth:`MetaWorldScene.reset` to pick the episode);
+        with ``embodiment``, its driver of the resident Sawyer is :attr:`MetaWorldScene.driver` after every reset
+        (an embodiment that cannot adopt the Sawyer is an UnsupportedPairError here)."""
+        if embodiment is not None:
+            check_support(embodiment.label, type(embodiment).supports, self.label, SAWYER)
         name = task[:-3] if isinstance(task, str) and task.endswith("-v3") else task
         if name not in TASKS:
             hint = difflib.get_close_matches(str(name), list(TASKS), n=1)
             extra = f" Did you mean '{hint[0]}'?" if hint else ""
             raise ConfigError(f"unknown Meta-World task {task!r}; tasks of this suite: {', '.join(TASKS)}.{extra}")
-        return MetaWorldScene(TASKS[name], self.params)
+        return MetaWorldScene(TASKS[name], self.params, embodiment)
 
 
 class MetaWorldScene(Scene):
     """One Meta-World v3 episode: seeded reset, robot-less RGBD from named cameras, Meta-World's success flag.
 
-    Embodiment plugins get the simulator through :attr:`env`, :attr:`model` and :attr:`data`, move the hand with
-    :meth:`step_mocap` (one env step, counted toward the :attr:`max_steps` cap) and read :meth:`success`.
+    A robot driver gets the simulator through :attr:`host` (a :class:`~partflow_metaworld.host.MetaWorldHost`: model,
+    data, one env step with the hand's mocap target and the gripper action it was given); a scene made with an
+    embodiment holds that embodiment's :attr:`driver` of the resident Sawyer, connected anew after every reset.
 
     Public API at a glance:
 
     * episode: :meth:`reset`, :meth:`success`, :attr:`steps_taken`, :attr:`max_steps`, :attr:`steps_left`,
       :attr:`done`, :attr:`seed`, :attr:`last_info`
-    * control: :meth:`step_mocap`, :meth:`mocap_pose`, :attr:`mocap_bounds`, :meth:`hand_pose`, :meth:`tcp_center`,
-      :attr:`dt`, :attr:`frame_skip`; raw access :attr:`env`, :attr:`model`, :attr:`data`
+    * control: :attr:`host`, :attr:`driver`, :meth:`step_mocap`, :meth:`mocap_pose`, :attr:`mocap_bounds`,
+      :meth:`hand_pose`, :meth:`tcp_center`, :attr:`dt`, :attr:`frame_skip`; raw access :attr:`env`, :attr:`model`,
+      :attr:`data`
     * perception: :attr:`cameras`, :meth:`observe`, :meth:`intrinsics`, :meth:`world_from_camera`,
-      :meth:`render_rgb` (for people; can show the robot)
+      :meth:`render_rgb` and :meth:`render_view` (for people; can show the robot)
     * parts: :attr:`task` (sentence), :meth:`part_ids` (grasped/touched sub-part), :attr:`tracked_body`,
       :meth:`tracked_geom_ids`, :meth:`tracked_pose`, :meth:`part_mask`, :meth:`tracked_mask`, :meth:`robot_geom_ids`
     * oracle: :meth:`oracle_future`, :attr:`last_oracle_info`
     * life cycle: :meth:`close` (also a context manager)
     """
 
-    def __init__(self, spec: TaskSpec, params: MetaWorldParams) -> None:
+    def __init__(self, spec: TaskSpec, params: MetaWorldParams, embodiment: Embodiment | None = None) -> None:
         self.spec = spec
         self.params = params
         self.task = spec.sentence
         self._closed = False
         self._renderer: mujoco.Renderer | None = None
         self._seed: int | None = None
-        self.last_info: dict[str, Any] = {}
-        """Meta-World's ``info`` dict of the last :meth:`step_mocap` (empty after a reset)."""
         self.last_oracle_info: dict[str, Any] = {}
         """Diagnostics and timings of the last :meth:`oracle_future` call."""
-        self.step_callbacks: list[Any] = []
-        """Functions called with the scene after every :meth:`step_mocap` (e.g. to film an execution)."""
+        self._embodiment = embodiment
+        self._driver: RobotDriver | None = None
 
         env = ALL_V3_ENVIRONMENTS[spec.env_name]()
         # As MT1 sets up its envs (goal visible to the scripted experts), but seeded by us instead of a task list.
@@ -161,6 +182,7 @@ class MetaWorldScene(Scene):
         env.seeded_rand_vec = True  # reset draws the object/goal vector from env.np_random, seeded in reset()
         env.max_path_length = params.max_steps
         self._env = env
+        self._host = MetaWorldHost(env, *self._bounds(env, params))
         model = env.model
         self._policy_cls = ENV_POLICY_MAP[spec.env_name]
 
@@ -246,6 +268,26 @@ class MetaWorldScene(Scene):
         return self._env
 
     @property
+    def host(self) -> MetaWorldHost:
+        """The env as a MuJoCo host: what a driver of the Sawyer steps and reads."""
+        self._check_open()
+        return self._host
+
+    @property
+    def driver(self) -> RobotDriver:
+        """The embodiment's driver of the resident Sawyer (scenes made with an embodiment), connected at each reset."""
+        self._check_open()
+        if self._driver is None:
+            raise ConfigError(f"this {self.spec.name} scene was made without an embodiment, so it holds no driver: "
+                              "make it with suite.make_scene(task, embodiment) to execute plans")
+        return self._driver
+
+    @property
+    def last_info(self) -> dict[str, Any]:
+        """Meta-World's ``info`` dict of the last env step (empty after a reset)."""
+        return self._host.last_info
+
+    @property
     def model(self) -> mujoco.MjModel:
         """The MuJoCo model (robot geoms are in group :data:`HIDDEN_GROUP`, cameras rotated upright)."""
         return self.env.model
@@ -304,9 +346,13 @@ class MetaWorldScene(Scene):
     def mocap_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The (low, high) box of hand (mocap) positions :meth:`step_mocap` clips to: the task's own box, or only its
         floor (``mocap_box``; unbounded sides are +-inf)."""
-        low = np.array(self.env.mocap_low, dtype=np.float64)
-        high = np.array(self.env.mocap_high, dtype=np.float64)
-        if self.params.mocap_box == "above-table":
+        return self.host.bounds
+
+    @staticmethod
+    def _bounds(env: Any, params: MetaWorldParams) -> tuple[np.ndarray, np.ndarray]:
+        low = np.array(env.mocap_low, dtype=np.float64)
+        high = np.array(env.mocap_high, dtype=np.float64)
+        if params.mocap_box == "above-table":
             low[:2], high[:] = -np.inf, np.inf
         return low, high
 
@@ -374,14 +420,22 @@ class MetaWorldScene(Scene):
         # the data would show the previous episode's layout; recompute it, leaving the integration state untouched.
         self._restore_sim(self._save_sim())
         self._seed = int(seed)
-        self.last_info = {}
+        self._host.reset()
         self.last_oracle_info = {}
+        if self._embodiment is not None:
+            self._driver = self._embodiment.connect(self._host, RobotSlot(SAWYER))
+            self._driver.home()
 
     def success(self) -> bool:
-        """Meta-World's own success flag (``evaluate_state(...)["success"]``) for the current state."""
+        """Meta-World's own success flag (``evaluate_state(...)["success"]``) for the current state. Right after an
+        env step, while the state is the one it left, this is that step's ``info["success"]`` (cheap: the execution
+        policy asks after every step)."""
         env = self.env
         if env._did_see_sim_exception:
             return False
+        stepped = self._host.step_success()
+        if stepped is not None:
+            return stepped
         snapshot = self._snapshot_env()
         try:
             _, info = env.evaluate_state(self._current_obs(), np.zeros(4, dtype=np.float32))
@@ -390,50 +444,16 @@ class MetaWorldScene(Scene):
         return bool(info["success"])
 
     def step_mocap(self, pos: np.ndarray, quat: np.ndarray | None = None, gripper: float = -1.0) -> bool:
-        """Advance one env step (``frame_skip`` physics steps) with the hand's mocap target at ``pos``/``quat``.
-
-        This is exactly Meta-World's ``env.step`` (the gripper is driven as ``action[-1]``: +1 closes, -1 opens;
-        the step counts toward :attr:`max_steps`; the info dict lands in :attr:`last_info`) except that the mocap target
-        is the given absolute pose instead of a clipped 1 cm delta with the orientation forced to ``[1, 0, 1, 0]``.
-        ``pos`` is clipped to :attr:`mocap_bounds` (see ``mocap_box``); ``quat`` is ``(w, x, y, z)`` (normalised
-        here; None keeps the current orientation). Returns Meta-World's success flag after the step.
-        """
-        self._check_open()
-        pos = np.asarray(pos, dtype=np.float64).reshape(-1)
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise InputError(f"mocap position must be 3 finite numbers (metres, world frame), got {pos.tolist()}")
-        if quat is None:
-            quat = self.data.mocap_quat[0].copy()
-        quat = np.asarray(quat, dtype=np.float64).reshape(-1)
-        norm = float(np.linalg.norm(quat)) if quat.shape == (4,) else 0.0
-        if quat.shape != (4,) or not np.isfinite(norm) or norm < 1e-9:
-            raise InputError(f"mocap quaternion must be 4 finite numbers (w, x, y, z), not all 0, got {quat.tolist()}")
-        quat = quat / norm
-        gripper = float(gripper)
-        if not np.isfinite(gripper):
-            raise InputError(f"gripper command must be a finite number in [-1, 1], got {gripper}")
-        gripper = float(np.clip(gripper, -1.0, 1.0))
-        if self.done:
-            raise PlanningError(f"the episode is over: {self.steps_taken} of {self.max_steps} env steps taken; "
-                                "reset() the scene before stepping again")
-        low, high = self.mocap_bounds
-        pos = np.clip(pos, low, high)
-        env = self._env
-        data = env.data
-
-        def set_mocap(_action: np.ndarray) -> None:  # replaces env.set_xyz_action for this one step
-            data.mocap_pos[0] = pos
-            data.mocap_quat[0] = quat
-
-        env.set_xyz_action = set_mocap
-        try:
-            _, _, _, _, info = env.step(np.array([0.0, 0.0, 0.0, gripper], dtype=np.float32))
-        finally:
-            del env.set_xyz_action
-        self.last_info = dict(info)
-        for callback in self.step_callbacks:
-            callback(self)
-        return bool(info["success"])
+        """Advance one env step with the hand's mocap target at ``pos``/``quat`` and the gripper action ``gripper``
+        (+1 closes, -1 opens): :meth:`MetaWorldHost.set_mocap_target`, :meth:`~MetaWorldHost.set_gripper` and
+        :meth:`~MetaWorldHost.step` in one call (``pos`` is clipped to :attr:`mocap_bounds`; ``quat`` is
+        ``(w, x, y, z)``, None keeps the current target orientation). Returns Meta-World's success flag after the
+        step; the step counts toward :attr:`max_steps`."""
+        host = self.host
+        host.set_mocap_target(pos, quat)
+        host.set_gripper(gripper)
+        host.step()
+        return bool(host.last_info["success"])
 
     # ------------------------------------------------------------------------------------------------------------------
     # perception
@@ -471,6 +491,10 @@ class MetaWorldScene(Scene):
             option.sitegroup[:] = 0
         self._renderer.update_scene(self.data, camera=cid, scene_option=option)
         return self._renderer.render()
+
+    def render_view(self, camera: str) -> np.ndarray:
+        """The scene as people see it from ``camera``, robot shown (films of an execution)."""
+        return self.render_rgb(camera, show_robot=True)
 
     def oracle_future(self, camera: str, num_frames: int = 16, **options: Any) -> RGBDVideo:
         """Ground-truth robot-less future from Meta-World's scripted expert, rendered from ``camera``.
@@ -574,7 +598,7 @@ class MetaWorldScene(Scene):
 
     def close(self) -> None:
         """Release what the scene holds: the renderer's GL and MuJoCo render contexts, the env (``env.close()``), its
-        MuJoCo model and data, the replay data and the step callbacks. Idempotent; using the scene afterwards raises
+        MuJoCo model and data, the replay data and the driver. Idempotent; using the scene afterwards raises
         :class:`~partflow.errors.SceneClosedError`."""
         if self._closed:
             return
@@ -585,8 +609,9 @@ class MetaWorldScene(Scene):
         # drop every reference to the simulator, so that memory is freed even while a caller still holds the scene
         self._scratch = None
         self._option = None
-        self.step_callbacks = []
-        self.last_info = {}
+        self._driver = None
+        self._embodiment = None
+        self._host.close()
         self.last_oracle_info = {}
         try:
             if renderer is not None:
@@ -665,7 +690,7 @@ class MetaWorldScene(Scene):
         model, data = self.model, self.data
         state = np.empty(mujoco.mj_stateSize(model, _STATE_SPEC))
         mujoco.mj_getState(model, data, state, _STATE_SPEC)
-        return {"state": state, **{name: getattr(data, name).copy() for name in _POST_CONSTRAINT}}
+        return {"state": state, **{name: value.copy() for name, value in _post_constraint(data).items()}}
 
     def _restore_sim(self, saved: dict[str, np.ndarray]) -> None:
         """Put back a :meth:`_save_sim` state and recompute the derived quantities with ``mj_forward``.
@@ -677,8 +702,8 @@ class MetaWorldScene(Scene):
         mujoco.mj_setState(model, data, saved["state"], _STATE_SPEC)
         mujoco.mj_forward(model, data)
         mujoco.mj_setState(model, data, saved["state"], _STATE_SPEC)
-        for name in _POST_CONSTRAINT:
-            getattr(data, name)[...] = saved[name]
+        for name, value in _post_constraint(data).items():
+            value[...] = saved[name]
 
     def _snapshot_env(self) -> dict[str, tuple[Any, np.ndarray | None]]:
         """The env's plain episode attributes (counters, flags, cached observations), to restore later."""
