@@ -13,25 +13,67 @@ import pytest
 
 from partflow.closed_loop import run_episode
 from partflow.config import resolve_config
+from partflow.end_effector import EndEffectorFacts
 from partflow.errors import BackendError, EpisodeError, InputError, PartLeftFrameError, PlanningError, UnreachableError
 from partflow.guard import running
 from partflow.interfaces import Embodiment, GripperModel, Scene, Segmenter, Suite, Tracker, VideoGenerator
 from partflow.registry import BackendRegistry
 from partflow.results import check_records, episode_status
+from partflow.robots import Meeting, RobotDriver, RobotPlacement, Simulator, Support
 from partflow.session import Backends
 from partflow.types import CameraIntrinsics, Observation
 
 
+class _Driver(RobotDriver):
+    """A robot that stands still: the episodes here end in planning, before any command."""
+
+    def __init__(self) -> None:
+        self.steps = 0
+
+    def placement(self):
+        return RobotPlacement(np.eye(4))
+
+    def ee_pose(self):
+        return np.eye(4)
+
+    def command_pose(self, pose):
+        raise AssertionError("these episodes never execute a plan")
+
+    def command_gripper(self, width):
+        raise AssertionError("these episodes never execute a plan")
+
+    def joint_state(self):
+        return np.zeros(7)
+
+    def step(self):
+        self.steps += 1
+
+    def is_holding(self):
+        return False
+
+
 class _Scene(Scene):
     task = "open the thing"
-    max_steps = 50
+    task_name = "thing"
+
+    def __init__(self) -> None:
+        self._driver: _Driver | None = None
 
     @property
     def cameras(self):
         return ("cam",)
 
+    @property
+    def max_steps(self):
+        return 50
+
+    @property
+    def driver(self):
+        assert self._driver is not None, "reset the scene first"
+        return self._driver
+
     def reset(self, seed):
-        pass
+        self._driver = _Driver()
 
     def observe(self, camera):
         return Observation(np.zeros((8, 8, 3), np.uint8), np.ones((8, 8), np.float32),
@@ -45,9 +87,13 @@ class _Scene(Scene):
 
 
 class _Suite(Suite):
+    offers = (Support(Simulator.MUJOCO, Meeting.ADOPT, "arm"),)
     tasks = ("thing",)
 
-    def make_scene(self, task):
+    def robot_support(self):
+        return self.offers[0]
+
+    def make_scene(self, task, embodiment=None):
         return _Scene()
 
 
@@ -72,6 +118,11 @@ class _Unused(VideoGenerator, Tracker):
 
 
 class _Arm(Embodiment):
+    supports = (Support(Simulator.MUJOCO, Meeting.ADOPT, "arm"),)
+
+    def end_effector(self):
+        return EndEffectorFacts(approach_distance_m=0.05)
+
     def gripper_model(self):
         return GripperModel(0.08, 0.04, (((0.0, 0.0, 0.0), (0.01, 0.01, 0.02)),))
 
@@ -87,8 +138,13 @@ class _Arm(Embodiment):
 
 def _episode(exc: Exception, max_replans: int = 3):
     config = resolve_config({}, BackendRegistry())
-    backends = Backends(_RaisingSegmenter(exc), _Unused(), _Unused(), None, _Arm(), _Suite())
-    return run_episode(backends, config, _Scene(), "thing", "cam", 0, max_replans=max_replans)
+    backends = Backends(_RaisingSegmenter(exc), _Unused(), _Unused(), None, _Arm(), suite=_Suite())
+    assert backends.check_pairing() == _Suite.offers[0]  # the pair is checked first, as a session does
+    scene = _Scene()
+    scene.reset(0)
+    result = run_episode(backends, config, scene, "thing", "cam", 0, max_replans=max_replans)
+    assert scene.driver.steps == 0, "planning failed every time: the robot never moved"
+    return result
 
 
 @pytest.mark.parametrize("exc", [PlanningError("too few tracks"), PartLeftFrameError("left"), UnreachableError("far")])

@@ -172,4 +172,4 @@ def test_rgbd_rigid_recovers_the_testscene_motions_within_5mm_and_2deg(registry,
         dt, dr = pose_error(plan.part_poses[n], truth[n], reference_point=centre)
         assert dt < 0.005, f"{task} frame {n}: {1000 * dt:.2f} mm"
         assert dr < 2.0, f"{task} frame {n}: {dr:.2f} deg"
-    assert all(c > 100 for c in plan.diagnostics["lifted_per_frame"])
+    assert all(c > 100 for c in plan.evidence.lifted_per_frame)

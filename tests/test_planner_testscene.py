@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from partflow.config import load_config  # noqa: E402
+from partflow.end_effector import EndEffectorFacts  # noqa: E402
 from partflow.errors import PartLeftFrameError, PlanningError, UnreachableError  # noqa: E402
 from partflow.geometry.rigid import pose_error  # noqa: E402
 from partflow.interfaces import Embodiment, GripperModel  # noqa: E402
@@ -53,7 +54,7 @@ def test_lucas_kanade_recovers_the_last_pose_within_5mm_and_2deg(registry, task,
     # the motion really is the one named (so a no-motion answer could not pass)
     assert {"hinge": 60, "slide": 0, "lift": 45}[task] == pytest.approx(truth_angle, abs=1.0)
     assert set(plan.timings) >= {"segment", "generate", "track", "lift", "fit", "grasp"}
-    assert all(c > 100 for c in plan.diagnostics["lifted_per_frame"])
+    assert all(c > 100 for c in plan.evidence.lifted_per_frame)
 
 
 def test_no_motion_would_fail_the_same_check(registry):
@@ -117,8 +118,8 @@ def test_lost_tracks_fall_back_to_the_video_mask_translation(registry):
         truth = scene.ground_truth_motion(fallback.video.num_frames - 1)
     finally:
         scene.close()
-    assert fallback.diagnostics["frames_planned"] == fallback.video.num_frames - 1
-    assert any("mask centroid" in n for n in fallback.diagnostics["notes"])
+    assert fallback.evidence.frames_planned == fallback.video.num_frames - 1
+    assert any("mask centroid" in n for n in fallback.evidence.notes)
     travel = np.linalg.norm(truth[-1][:3, 3])
     error = np.linalg.norm(fallback.part_poses[-1][:3, 3] - truth[-1][:3, 3])
     assert travel > 0.1 and error < 0.1 * travel, f"{1000 * error:.1f} mm off a {1000 * travel:.0f} mm slide"
@@ -131,6 +132,9 @@ class _ShortReach(Embodiment):
     def __init__(self, radius: float):
         super().__init__(None)
         self.radius = radius
+
+    def end_effector(self) -> EndEffectorFacts:
+        return EndEffectorFacts(approach_distance_m=0.0)  # no stand-off: the reach is measured from the grasp
 
     def gripper_model(self) -> GripperModel:
         return GripperModel(max_width=0.08, finger_depth=0.04, finger_boxes=(((-0.045, 0, -0.02), (0.005, 0.01, 0.02)),
@@ -163,6 +167,6 @@ def test_a_plan_stops_at_its_last_reachable_waypoint(registry):
         scene.close()
     n = len(short.trajectory)
     assert PlannerOptions().min_plan_frames < n < len(plan.part_poses)
-    assert short.diagnostics["reachable_waypoints"] == n == len(short.part_poses)
+    assert short.reach.reachable_waypoints == n == len(short.part_poses) and short.reach.complete
     assert np.linalg.norm(short.trajectory[-1][:3, 3] - short.trajectory[0][:3, 3]) <= 0.085
-    assert any("the plan stops at waypoint" in note for note in short.diagnostics["notes"])
+    assert any("the plan stops at waypoint" in note for note in short.evidence.notes)
