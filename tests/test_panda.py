@@ -254,10 +254,11 @@ def test_hand_facts_match_the_simulator(panda):
     assert fingers[0][0, 3] == pytest.approx(0.04, abs=1e-6) and fingers[1][0, 3] == pytest.approx(-0.04, abs=1e-6)
     assert 0.075 < width < 0.085
     boxes = panda.gripper_model().finger_boxes
-    inner = sorted(abs(c[0]) - h[0] for c, h in boxes)
-    assert inner == pytest.approx([width / 2] * 2, abs=1e-6)
-    (palm_c, _), = panda.gripper_model().palm_boxes
-    assert palm_c[2] < min(c[2] for c, _ in boxes) < 0 < max(c[2] + h[2] for c, h in boxes)
+    for side in (1, -1):  # the innermost face of each finger's boxes is its pad
+        inner = min(side * c[0] - h[0] for c, h in boxes if side * c[0] > 0)
+        assert inner == pytest.approx(width / 2, abs=1e-6)
+    palm = panda.gripper_model().palm_boxes
+    assert max(c[2] for c, _ in palm) < min(c[2] for c, _ in boxes) < 0 < max(c[2] + h[2] for c, h in boxes)
 
 
 def test_support_is_declared_and_checked(registry):

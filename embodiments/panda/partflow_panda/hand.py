@@ -11,11 +11,15 @@ from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from partflow_panda import model
 
 PAD_FACE_TOL = 5e-4
 """Vertices this close to a finger's innermost point along its closing axis form its pad face."""
+FINGER_SLABS = 3
+PALM_SLABS = 3
+"""Boxes per finger and for the palm, stacked along the approach axis (see :func:`slab_boxes`)."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,27 @@ def _box(points: np.ndarray) -> tuple[tuple[float, float, float], tuple[float, f
     return tuple(float(c) for c in centre), tuple(float(h) for h in half)
 
 
+def slab_boxes(points: np.ndarray, slabs: int) -> tuple[tuple[tuple[float, float, float], tuple[float, float, float]],
+                                                         ...]:
+    """Boxes bounding the convex hull of ``points`` (the collision shape both simulators use for a mesh) in
+    ``slabs`` equal slices along z: each slice's box is exact for the hull (its vertices in the slice and the hull
+    edges' crossings of the slice planes), so a tapering finger is not padded out to its widest point."""
+    hull = ConvexHull(points)
+    edges = {tuple(sorted((int(a), int(b)))) for simplex in hull.simplices for a, b in zip(simplex, np.roll(simplex, 1))}
+    p, q = points[[e[0] for e in edges]], points[[e[1] for e in edges]]
+    cuts = np.linspace(points[:, 2].min(), points[:, 2].max(), slabs + 1)
+    boxes = []
+    for low, high in zip(cuts[:-1], cuts[1:]):
+        inside = points[(points[:, 2] >= low - 1e-12) & (points[:, 2] <= high + 1e-12)]
+        crossings = [inside]
+        for z in (low, high):
+            t = (z - p[:, 2]) / np.where(q[:, 2] == p[:, 2], np.inf, q[:, 2] - p[:, 2])
+            hit = (t > 0) & (t < 1)
+            crossings.append(p[hit] + t[hit, None] * (q[hit] - p[hit]))
+        boxes.append(_box(np.concatenate(crossings)))
+    return tuple(boxes)
+
+
 @cache
 def measure() -> HandFacts:
     """Measure the hand on the model's files (cached: the files do not change while the process runs)."""
@@ -80,7 +105,8 @@ def measure() -> HandFacts:
     def in_gripper(points: np.ndarray) -> np.ndarray:
         return points @ gripper_from_hand[:3, :3].T + gripper_from_hand[:3, 3]
 
-    fingers = (_box(in_gripper(left)), _box(in_gripper(right)))
-    palm = (_box(in_gripper(model.collision_vertices(model.HAND_LINK))),)
-    length = float(max(f[1][2] for f in fingers) * 2)
+    left_g, right_g = in_gripper(left), in_gripper(right)
+    fingers = slab_boxes(left_g, FINGER_SLABS) + slab_boxes(right_g, FINGER_SLABS)
+    palm = slab_boxes(in_gripper(model.collision_vertices(model.HAND_LINK)), PALM_SLABS)
+    length = float(left_g[:, 2].max() - left_g[:, 2].min())
     return HandFacts(hand_from_gripper, flange_from_gripper, width, pad_length, length, fingers, palm)

@@ -86,17 +86,32 @@ class PandaKinematics:
 
     def _from(self, target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float, float]:
         """PyBullet's solver from ``start``, refined from its own clipped answer until it is well inside the
-        tolerance (a 20th of it); the best joints and their residual."""
+        tolerance (a 20th of it); when that falls short, its null-space variant (joint limits known to the solver,
+        pulled toward ``start``). The best joints and their residual."""
+        q0 = self._within_limits(start)
+        best = (q0, *pose_error(self.forward(q0), target))
+        for limits in (False, True):
+            best = self._refine(target, q0, limits, best)
+            if self._within(best[1], best[2]):
+                break
+        return best
+
+    def _refine(self, target: np.ndarray, q0: np.ndarray, limits: bool,
+                best: tuple[np.ndarray, float, float]) -> tuple[np.ndarray, float, float]:
         p = self.params
         position = target[:3, 3].tolist()
         orientation = Rotation.from_matrix(target[:3, :3]).as_quat().tolist()
-        q = self._within_limits(start)
-        best = (q, *pose_error(self.forward(q), target))
+        extra = {}
+        if limits:
+            fingers = [model.FINGER_OPEN] * len(model.FINGER_INDICES)
+            extra = {"lowerLimits": [*self.lower, 0.0, 0.0], "upperLimits": [*self.upper, *fingers],
+                     "jointRanges": [*(self.upper - self.lower), *fingers], "restPoses": [*q0, *fingers]}
+        q = q0
         for _ in range(p.ik_refinements):
             self._set(q)
             answer = pb.calculateInverseKinematics(self.body, model.FLANGE_INDEX, position, orientation,
                                                    maxNumIterations=p.ik_iterations, residualThreshold=p.ik_residual,
-                                                   jointDamping=self._damping, physicsClientId=self.client)
+                                                   jointDamping=self._damping, physicsClientId=self.client, **extra)
             q = self._within_limits(np.asarray(answer[:7]))
             dp, dr = pose_error(self.forward(q), target)
             if dp + np.deg2rad(dr) * ROTATION_WEIGHT < best[1] + np.deg2rad(best[2]) * ROTATION_WEIGHT:
@@ -112,30 +127,48 @@ class PandaKinematics:
         starts += [rng.uniform(self.lower, self.upper) for _ in range(self.params.ik_random_starts)]
         return starts
 
-    def solve(self, target: np.ndarray, initial: np.ndarray | None = None, strict: bool = True) -> np.ndarray:
-        """Arm joints putting the flange at ``target`` (base frame) within the tolerances, from ``initial`` first
-        and then from the fixed rest poses and the seeded random starts. With ``strict`` an unreached pose is an
-        :class:`UnreachableError` naming the pose and the best residual; without it the best answer is returned
-        (a driver tracking a command)."""
+    def solve(self, target: np.ndarray, initial: np.ndarray | None = None) -> np.ndarray:
+        """Arm joints putting the flange at ``target`` (base frame) within the tolerances: the first start that gets
+        there, from ``initial`` first, then the fixed rest poses, then the seeded random starts. An unreached pose
+        is an :class:`UnreachableError` naming the pose and the best residual."""
+        target = self._check_target(target)
+        starts = self._starts(initial)
+        best = (np.inf, np.inf, np.inf)
+        for start in starts:
+            q, dp, dr = self._from(target, start)
+            if self._within(dp, dr):
+                return q
+            best = min(best, (dp + np.deg2rad(dr) * ROTATION_WEIGHT, dp, dr))
+        raise self._unreachable(target, best[1], best[2], len(starts))
+
+    def track(self, target: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """Joints for a driver following a commanded pose from ``current``: PyBullet's solver from there; when that
+        falls short (a joint limit on this branch), the solution of every start nearest to ``current`` (largest
+        joint change); when no start gets there, the nearest approach from ``current``. Never raises."""
+        target = self._check_target(target)
+        q, dp, dr = self._from(target, check_joints(current))
+        if self._within(dp, dr):
+            return q
+        solutions = [s for s, e_p, e_r in (self._from(target, start) for start in self._starts(None))
+                     if self._within(e_p, e_r)]
+        if not solutions:
+            return q
+        return min(solutions, key=lambda s: float(np.max(np.abs(s - current))))
+
+    def _within(self, dp: float, dr: float) -> bool:
+        return dp <= self.params.ik_tolerance_m and dr <= self.params.ik_tolerance_deg
+
+    @staticmethod
+    def _check_target(target: np.ndarray) -> np.ndarray:
         target = np.asarray(target, dtype=np.float64)
         if target.shape != (4, 4) or not np.all(np.isfinite(target)):
             raise InputError(f"a Panda IK target must be a finite 4x4 pose, got shape {target.shape}")
+        return target
+
+    def _unreachable(self, target: np.ndarray, dp: float, dr: float, starts: int) -> UnreachableError:
         p = self.params
-        best: tuple[float, float, float, np.ndarray | None] = (np.inf, np.inf, np.inf, None)
-        starts = self._starts(initial)
-        for start in starts:
-            q, dp, dr = self._from(target, start)
-            if dp <= p.ik_tolerance_m and dr <= p.ik_tolerance_deg:
-                return q
-            cost = dp + np.deg2rad(dr) * ROTATION_WEIGHT
-            if cost < best[0]:
-                best = (cost, dp, dr, q)
-            if not strict:
-                break  # a driver's warm start: one answer, the nearest to where the arm is
-        if not strict and best[3] is not None:
-            return best[3]
         rpy = np.rad2deg(Rotation.from_matrix(target[:3, :3]).as_euler("xyz")).round(1).tolist()
-        raise UnreachableError(
+        return UnreachableError(
             f"Panda IK: no joints put the flange at {np.round(target[:3, 3], 3).tolist()} m, rpy {rpy} deg (base "
-            f"frame): best of {len(starts)} starts is {1000 * best[1]:.1f} mm / {best[2]:.2f} deg off (tolerance "
+            f"frame): best of {starts} starts is {1000 * dp:.1f} mm / {dr:.2f} deg off (tolerance "
             f"{1000 * p.ik_tolerance_m:.1f} mm / {p.ik_tolerance_deg} deg)")

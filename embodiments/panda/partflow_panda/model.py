@@ -114,9 +114,9 @@ def fixed_child_in_hand(link: str) -> np.ndarray:
     raise ConfigError(f"panda.urdf has no link {link!r} fixed to {HAND_LINK}")
 
 
-def joint_effort(name: str) -> float:
-    """A joint's effort limit (N m or N) from the URDF."""
+def joint_limit(name: str, key: str) -> float:
+    """A joint's ``effort`` (N m or N) or ``velocity`` (rad/s or m/s) limit from the URDF."""
     node = _tree().find(f"joint[@name='{name}']/limit")
-    if node is None:
-        raise ConfigError(f"panda.urdf has no limits on joint {name!r}")
-    return float(node.get("effort"))
+    if node is None or node.get(key) is None:
+        raise ConfigError(f"panda.urdf has no {key} limit on joint {name!r}")
+    return float(node.get(key))

@@ -12,6 +12,7 @@ import numpy as np
 from partflow.errors import ConfigError
 from partflow.robots import MuJoCoHost, RobotDriver, RobotPlacement, RobotSlot
 from partflow_panda import model
+from partflow_panda.joint_target import JointTarget
 from partflow_panda.kinematics import check_joints
 from partflow_panda.mujoco_model import PREFIX, arm_actuator, finger_actuator
 
@@ -53,7 +54,7 @@ class PandaMuJoCoDriver(RobotDriver):
         self._finger_geoms = [set(np.flatnonzero(m.geom_bodyid == b)) for b in finger_bodies]
         self._lower, self._upper = m.jnt_range[joints, 0].copy(), m.jnt_range[joints, 1].copy()
         self._scratch: tuple[mujoco.MjModel, mujoco.MjData] | None = None
-        self._arm_target = np.asarray(model.READY, dtype=np.float64)
+        self._arm = JointTarget(embodiment.kinematics, host.control_dt)
         self._finger_target = model.FINGER_OPEN
         self.home()
 
@@ -69,12 +70,11 @@ class PandaMuJoCoDriver(RobotDriver):
         return pose
 
     def command_pose(self, pose: np.ndarray) -> None:
-        """IK of the base-frame pose on the private client, warm-started from the last arm target."""
-        local = self._base_inv @ np.asarray(pose, dtype=np.float64)
-        self._arm_target = self.embodiment.kinematics.solve(local, self._arm_target, strict=False)
+        """IK of the base-frame pose on the private client, continuing from the last IK goal."""
+        self._arm.to_pose(self._base_inv @ np.asarray(pose, dtype=np.float64))
 
     def command_joints(self, joints: np.ndarray) -> None:
-        self._arm_target = np.clip(check_joints(joints), self._lower, self._upper)
+        self._arm.to_joints(joints)
 
     def command_gripper(self, width: float) -> None:
         max_width = self.embodiment.gripper_model().max_width
@@ -89,7 +89,7 @@ class PandaMuJoCoDriver(RobotDriver):
 
     def step(self) -> None:
         d = self.host.data
-        d.ctrl[self._arm_act] = self._arm_target
+        d.ctrl[self._arm_act] = self._arm.advance()
         d.ctrl[self._finger_act] = self._finger_target
         self.host.step()
 
@@ -110,9 +110,9 @@ class PandaMuJoCoDriver(RobotDriver):
         m, d = self.host.model, self.host.data
         d.qpos[self._qpos], d.qvel[self._dof] = model.READY, 0.0
         d.qpos[self._finger_qpos], d.qvel[self._finger_dof] = model.FINGER_OPEN, 0.0
-        self._arm_target = np.asarray(model.READY, dtype=np.float64)
+        self._arm.reset(np.asarray(model.READY))
         self._finger_target = model.FINGER_OPEN
-        d.ctrl[self._arm_act], d.ctrl[self._finger_act] = self._arm_target, self._finger_target
+        d.ctrl[self._arm_act], d.ctrl[self._finger_act] = self._arm.target, self._finger_target
         mujoco.mj_forward(m, d)
 
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:

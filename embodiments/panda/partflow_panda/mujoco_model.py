@@ -80,7 +80,7 @@ def panda_spec(grip_force_n: float) -> mujoco.MjSpec:
     for i, name in enumerate(model.ARM_JOINTS):
         joint = joints[name]
         joint.armature, joint.damping = ARMATURE, ARM_DAMPING[i]
-        _position_actuator(spec, f"arm{i + 1}", name, ARM_KP[i], model.joint_effort(name), tuple(joint.range))
+        _position_actuator(spec, f"arm{i + 1}", name, ARM_KP[i], model.joint_limit(name, "effort"), tuple(joint.range))
     for i, name in enumerate(model.FINGER_JOINTS):
         joints[name].damping = FINGER_DAMPING
         _position_actuator(spec, f"finger{i + 1}", name, FINGER_KP, grip_force_n, (0.0, model.FINGER_OPEN))

@@ -43,7 +43,7 @@ class PandaParams:
     """collision_free reports a collision when the robot comes this close to anything else."""
     approach_step_m: float = positive(0.005)
     move_step_m: float = positive(0.012)
-    move_step_deg: float = positive(4.0, hi=180)
+    move_step_deg: float = positive(2.5, hi=180)
     follow_step_m: float = positive(0.006)
     close_steps: int = count(15, hi=MAX_STEPS)
     settle_steps: int = nonnegative(10, hi=MAX_STEPS)

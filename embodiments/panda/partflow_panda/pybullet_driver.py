@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from partflow.robots import PyBulletHost, RobotDriver, RobotPlacement, RobotSlot
 from partflow_panda import model
+from partflow_panda.joint_target import JointTarget
 from partflow_panda.kinematics import check_joints
 
 if TYPE_CHECKING:
@@ -51,7 +52,7 @@ class PandaPyBulletDriver(RobotDriver):
         info = [pb.getJointInfo(body, j, physicsClientId=c) for j in model.ARM_INDICES]
         self._lower, self._upper = np.array([i[8] for i in info]), np.array([i[9] for i in info])
         self._forces = [i[10] for i in info]
-        self._arm_target = np.asarray(model.READY, dtype=np.float64)
+        self._arm = JointTarget(embodiment.kinematics, host.control_dt)
         self._finger_target = model.FINGER_OPEN
         self.home()
 
@@ -63,12 +64,11 @@ class PandaPyBulletDriver(RobotDriver):
         return link_pose(self.body, model.FLANGE_INDEX, self.host.client)
 
     def command_pose(self, pose: np.ndarray) -> None:
-        """IK of the base-frame pose on the private client, warm-started from the last arm target."""
-        local = self._base_inv @ np.asarray(pose, dtype=np.float64)
-        self._arm_target = self.embodiment.kinematics.solve(local, self._arm_target, strict=False)
+        """IK of the base-frame pose on the private client, continuing from the last IK goal."""
+        self._arm.to_pose(self._base_inv @ np.asarray(pose, dtype=np.float64))
 
     def command_joints(self, joints: np.ndarray) -> None:
-        self._arm_target = np.clip(check_joints(joints), self._lower, self._upper)
+        self._arm.to_joints(joints)
 
     def command_gripper(self, width: float) -> None:
         max_width = self.embodiment.gripper_model().max_width
@@ -86,7 +86,7 @@ class PandaPyBulletDriver(RobotDriver):
     def step(self) -> None:
         c = self.host.client
         pb.setJointMotorControlArray(self.body, model.ARM_INDICES, pb.POSITION_CONTROL,
-                                     targetPositions=self._arm_target.tolist(), forces=self._forces,
+                                     targetPositions=self._arm.advance().tolist(), forces=self._forces,
                                      positionGains=[self.params.pybullet_position_gain] * 7, physicsClientId=c)
         pb.setJointMotorControlArray(self.body, model.FINGER_INDICES, pb.POSITION_CONTROL,
                                      targetPositions=[self._finger_target] * 2,
@@ -108,7 +108,7 @@ class PandaPyBulletDriver(RobotDriver):
             pb.resetJointState(self.body, j, v, 0.0, physicsClientId=c)
         for j in model.FINGER_INDICES:
             pb.resetJointState(self.body, j, model.FINGER_OPEN, 0.0, physicsClientId=c)
-        self._arm_target = np.asarray(model.READY, dtype=np.float64)
+        self._arm.reset(np.asarray(model.READY))
         self._finger_target = model.FINGER_OPEN
 
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
