@@ -75,6 +75,10 @@ class ExecutionProfile:
     """Largest joint motion per step along a planned joint-space transit."""
     transit_check_m: float = positive(0.02)
     """Spacing of the collision checks along the straight cross-over move (joint-space drivers)."""
+    transit_settle_rad: float = positive(0.01)
+    """After a planned transit the arm is held on its last joint target until every joint is this close to it..."""
+    transit_settle_steps: int = count(200, hi=MAX_PHASE_STEPS)
+    """...or for at most this many steps."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -82,11 +86,12 @@ class ExecutionProfile:
 
 @dataclass
 class TransitRecord:
-    """A joint-space transit planned because the straight cross-over collides."""
+    """A joint-space transit, planned because the straight cross-over collides. ``failure`` says why the motion
+    planner found no path (the straight move was then taken); its planning time counts either way."""
 
     planning_s: float
     waypoints: int
-    straight_collides: bool = True
+    failure: str = ""
 
 
 @dataclass
@@ -111,7 +116,8 @@ class ExecutionResult:
         if self.held is not None:
             out["held"] = self.held
         if self.transit is not None:
-            out["transit"] = {"planning_s": self.transit.planning_s, "waypoints": self.transit.waypoints}
+            out["transit"] = {"planning_s": self.transit.planning_s, "waypoints": self.transit.waypoints,
+                              **({"failure": self.transit.failure} if self.transit.failure else {})}
         return out
 
 
@@ -260,9 +266,14 @@ class ExecutionPolicy:
         return [up, over, pre]
 
     def _transit(self, pre: np.ndarray, pre_joints: np.ndarray) -> None:
+        """The straight cross-over, or, for a joint-space driver with a motion planner when the straight move would
+        collide, a planned collision-free joint path. When the planner finds none (the hand touches the part it just
+        released, the pre-grasp sits within the collision margin), the straight move is taken: it may still get
+        through, and a stall then ends the plan."""
         waypoints = self._cross_over(pre)
-        if self.driver.joint_space and self.motion_planner is not None and self._collides(waypoints):
-            self._planned_transit(pre_joints)
+        planned = (self.driver.joint_space and self.motion_planner is not None and self._collides(waypoints)
+                   and self._planned_transit(pre_joints))
+        if planned:
             self.s.target = pre
             return
         for waypoint in waypoints:
@@ -281,29 +292,34 @@ class ExecutionPolicy:
                 return True
         return False
 
-    def _planned_transit(self, goal: np.ndarray) -> None:
+    def _planned_transit(self, goal: np.ndarray) -> bool:
+        """Follow a planned joint path to ``goal``; False (nothing moved) when the planner found none."""
         start = self.driver.joint_state()
         lower, upper = self.driver.joint_limits()
         t0 = time.perf_counter()
         try:
             path = self.motion_planner.plan_path(start, goal, lower, upper, self.driver.collision_free)
         except PlanningError as exc:
-            raise _Stop(ExecutionOutcome.UNREACHABLE, f"transit: {exc}") from exc
-        self.s.transit = TransitRecord(time.perf_counter() - t0, len(path.waypoints))
+            self.s.transit = TransitRecord(time.perf_counter() - t0, 0, f"{type(exc).__name__}: {exc}")
+            return False
+        self.s.transit = TransitRecord(path.planning_s, len(path.waypoints))
         previous = start
         for q in path.waypoints[1:]:
             n = max(1, int(np.ceil(np.max(np.abs(q - previous)) / self.p.transit_joint_step_rad)))
             for k in range(1, n + 1):
-                if self.s.steps >= self.budget:
-                    raise _Stop(ExecutionOutcome.STEP_BUDGET)
-                self.driver.command_joints(previous + (q - previous) * k / n)
-                self._advance()
+                self._joint_step(previous + (q - previous) * k / n)
             previous = q
-        for _ in range(self.p.settle_steps):  # let the arm catch up with the last joint target
-            if self.s.steps >= self.budget:
-                raise _Stop(ExecutionOutcome.STEP_BUDGET)
-            self.driver.command_joints(previous)
-            self._advance()
+        for _ in range(self.p.transit_settle_steps):  # the arm lags its joint targets: let it catch up
+            if np.max(np.abs(self.driver.joint_state() - previous)) <= self.p.transit_settle_rad:
+                break
+            self._joint_step(previous)
+        return True
+
+    def _joint_step(self, joints: np.ndarray) -> None:
+        if self.s.steps >= self.budget:
+            raise _Stop(ExecutionOutcome.STEP_BUDGET)
+        self.driver.command_joints(joints)
+        self._advance()
 
     def _lead(self, flange: np.ndarray, closes: bool) -> None:
         """Carry on a little past the predicted end: the hand lags its command and the part lags the hand. A push
