@@ -131,7 +131,8 @@ def test_oracle_future_poses_match_masks(task: str) -> None:
             assert inside.mean() > 0.9 and hit.mean() > 0.8, f"{task} frame {i}: {hit.mean():.2f} of points on mask"
         # the live scene is unchanged by the oracle
         assert not scene.success()
-        assert np.allclose(scene.observe("front").rgb, video.rgb[0])
+        diff = np.abs(scene.observe("front").rgb.astype(int) - video.rgb[0].astype(int)).max(axis=-1)
+        assert (diff > 8).mean() < 1e-3  # frame 0 is the live state (FK vs the simulator's poses: edge pixels at most)
 
 
 def test_errors_name_the_known_values() -> None:

@@ -3,6 +3,8 @@ cup. Every moving part keeps :data:`CLEARANCE` from anything it could touch (MuJ
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from partflow_tabletop.objects import Geom, Joint, Link, ObjectModel
@@ -33,13 +35,19 @@ def pedestal(half: tuple[float, float, float], rgba: RGBA) -> ObjectModel:
     return ObjectModel("pedestal", (Link("block", (box(half, (0.0, 0.0, half[2]), rgba),)),))
 
 
-def _carcass(depth: float, width: float, height: float, rgba: RGBA) -> Link:
-    """Bottom, top, two sides and a back; open at the front (local -x). Frame: bottom centre on the table."""
+def raised(geoms: tuple[Geom, ...], dz: float) -> tuple[Geom, ...]:
+    """``geoms`` moved up by ``dz``."""
+    return tuple(replace(g, pos=(g.pos[0], g.pos[1], g.pos[2] + dz)) for g in geoms)
+
+
+def _carcass(depth: float, width: float, height: float, plinth: float, rgba: RGBA) -> Link:
+    """A solid plinth ``plinth`` high, on it bottom, top, two sides and a back; open at the front (local -x).
+    Frame: the plinth's bottom centre on the table."""
     d, w, h, t = depth / 2, width / 2, height, WALL
-    return Link("body", (
+    return Link("body", (box((d, w, plinth / 2), (0, 0, plinth / 2), rgba),) + raised((
         box((d, w, t), (0, 0, t), rgba), box((d, w, t), (0, 0, h - t), rgba),
         box((d, t, h / 2 - 2 * t), (0, -(w - t), h / 2), rgba), box((d, t, h / 2 - 2 * t), (0, w - t, h / 2), rgba),
-        box((t, w - 2 * t, h / 2 - 2 * t), (d - t, 0, h / 2), rgba)))
+        box((t, w - 2 * t, h / 2 - 2 * t), (d - t, 0, h / 2), rgba)), plinth))
 
 
 def handle_geoms(shape: str, front_x: float, centre: tuple[float, float], length: float, vertical: bool,
@@ -67,40 +75,43 @@ def handle_geoms(shape: str, front_x: float, centre: tuple[float, float], length
     raise ValueError(f"unknown handle shape {shape!r}; shapes: {list(HANDLE_SHAPES)}")
 
 
-def drawer_cabinet(depth: float, width: float, height: float, shape: str, body_rgba: RGBA, front_rgba: RGBA,
-                   handle_rgba: RGBA) -> ObjectModel:
-    """A cabinet whose drawer slides out toward local -x on joint ``slide`` (travel 70 % of the depth)."""
+def drawer_cabinet(depth: float, width: float, height: float, plinth: float, shape: str, body_rgba: RGBA,
+                   front_rgba: RGBA, handle_rgba: RGBA) -> ObjectModel:
+    """A cabinet on a plinth whose drawer slides out toward local -x on joint ``slide`` (travel 70 % of the
+    depth)."""
     d, w, h, t, c = depth / 2, width / 2, height, WALL, CLEARANCE
     inner_w = w - 2 * t - c                       # half width of the drawer box
     tray_d = (depth - 4 * t - c) / 2              # half depth behind the front panel
     tray_x = -d + 2 * t + tray_d
     side_h = (h - 4 * t - 2 * c) / 4
     bottom_z = 2 * t + c + t
-    drawer = Link("drawer", (
+    drawer = Link("drawer", raised((
         box((t, inner_w, h / 2 - 2 * t - c), (-d + t, 0, h / 2), front_rgba),
         box((tray_d, inner_w, t), (tray_x, 0, bottom_z), front_rgba),
         box((tray_d, t, side_h), (tray_x, -(inner_w - t), bottom_z + t + side_h), front_rgba),
         box((tray_d, t, side_h), (tray_x, inner_w - t, bottom_z + t + side_h), front_rgba),
         box((t, inner_w - 2 * t, side_h), (tray_x + tray_d - t, 0, bottom_z + t + side_h), front_rgba),
-    ) + handle_geoms(shape, -d, (0.0, h / 2), min(0.6 * width, 0.14), False, handle_rgba))
+    ) + handle_geoms(shape, -d, (0.0, h / 2), min(0.6 * width, 0.14), False, handle_rgba), plinth))
     travel = 0.7 * depth
     joint = Joint("slide", "prismatic", "body", "drawer", (0.0, 0.0, 0.0), (-1.0, 0.0, 0.0), 0.0, travel,
                   damping=5.0)
-    return ObjectModel("cabinet", (_carcass(depth, width, height, body_rgba), drawer), (joint,),
-                       meta={"travel": travel, "depth": depth, "width": width, "height": height})
+    return ObjectModel("cabinet", (_carcass(depth, width, height, plinth, body_rgba), drawer), (joint,),
+                       meta={"travel": travel, "depth": depth, "width": width, "height": plinth + height})
 
 
-def door_cabinet(depth: float, width: float, height: float, shape: str, body_rgba: RGBA, door_rgba: RGBA,
-                 handle_rgba: RGBA) -> ObjectModel:
-    """A cabinet with an overlay door hinged at its -y front edge (joint ``hinge``, opens toward local -x)."""
+def door_cabinet(depth: float, width: float, height: float, plinth: float, shape: str, body_rgba: RGBA,
+                 door_rgba: RGBA, handle_rgba: RGBA) -> ObjectModel:
+    """A cabinet on a plinth with an overlay door hinged at its -y front edge (joint ``hinge``, opens toward local
+    -x); the door covers the carcass, clear of the plinth."""
     d, w, h, t, c = depth / 2, width / 2, height, WALL, CLEARANCE
     bottom = c + 0.006
     door_half = (t, w, (h - bottom) / 2)
-    door = Link("door", (box(door_half, (-t, w, (h + bottom) / 2), door_rgba),)
-                + handle_geoms(shape, -2 * t, (2 * w - 0.035, h / 2), min(0.6 * height, 0.12), True, handle_rgba))
+    door = Link("door", raised((box(door_half, (-t, w, (h + bottom) / 2), door_rgba),)
+                + handle_geoms(shape, -2 * t, (2 * w - 0.035, h / 2), min(0.6 * height, 0.12), True, handle_rgba),
+                plinth))
     hinge = Joint("hinge", "revolute", "body", "door", (-d - c, -w, 0.0), (0.0, 0.0, 1.0), 0.0, 2.0, damping=0.5)
-    return ObjectModel("cabinet", (_carcass(depth, width, height, body_rgba), door), (hinge,),
-                       meta={"depth": depth, "width": width, "height": height, "max_angle": 2.0})
+    return ObjectModel("cabinet", (_carcass(depth, width, height, plinth, body_rgba), door), (hinge,),
+                       meta={"depth": depth, "width": width, "height": plinth + height, "max_angle": 2.0})
 
 
 def ring(name: str, radius: float, height: float, wall: float, pieces: int, rgba: RGBA,

@@ -22,6 +22,12 @@ MOUNT = pose((0.0, 0.0, TABLE_TOP))
 """The robot base's world pose: on the pedestal, at table height, 0.15 m behind the table's near edge."""
 
 TASK_NAMES = ("open-drawer", "pick-place", "pour", "open-door")
+DOOR_SETBACK = 0.08
+"""How much farther (m) a door cabinet stands than a drawer cabinet: an opening door swings its handle toward the
+robot by about its width."""
+PLINTH = {False: 0.12, True: 0.08}
+"""Nominal plinth height (m) under a drawer cabinet (False) and a door cabinet (True): it lifts the handle about 0.2 m
+above the table, so that a hand holding it horizontally keeps its palm clear of the table."""
 
 
 @dataclass(frozen=True)
@@ -74,11 +80,12 @@ def _statics(rng: np.random.Generator) -> tuple[Placed, ...]:
 
 def _cabinet(rng: np.random.Generator, door: bool) -> Placed:
     depth, width, height = _scale(rng, 0.26), _scale(rng, 0.30), _scale(rng, 0.20 if not door else 0.24)
+    plinth = _scale(rng, PLINTH[door])
     shape = builders.HANDLE_SHAPES[int(rng.integers(len(builders.HANDLE_SHAPES)))]
     colours = (_colour(rng), _colour(rng), _colour(rng, 0.05, 0.35))
     make = builders.door_cabinet if door else builders.drawer_cabinet
-    model = make(depth, width, height, shape, *colours)
-    x = float(rng.uniform(0.56, 0.64)) + depth / 2 - 0.13
+    model = make(depth, width, height, plinth, shape, *colours)
+    x = float(rng.uniform(0.56, 0.64)) + depth / 2 - 0.13 + (DOOR_SETBACK if door else 0.0)
     return Placed(model, pose((x, float(rng.uniform(-0.10, 0.10)), TABLE_TOP), float(rng.uniform(-0.3, 0.3))))
 
 
