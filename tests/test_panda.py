@@ -191,7 +191,9 @@ def test_collision_query_sees_the_box_and_restores_the_arm(panda, scene):
 
 
 def _move(driver, target: np.ndarray, settle: int = 15) -> float:
-    for pose in densify(np.stack([driver.ee_pose(), target]), 0.012, 4.0)[1:]:
+    """Screw-interpolate commands at the embodiment's own step sizes, hold, and return the final error in mm."""
+    profile = driver.embodiment.execution_profile()
+    for pose in densify(np.stack([driver.ee_pose(), target]), profile.move_step_m, profile.move_step_deg)[1:]:
         driver.command_pose(pose)
         driver.step()
     for _ in range(settle):

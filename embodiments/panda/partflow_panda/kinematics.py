@@ -86,32 +86,17 @@ class PandaKinematics:
 
     def _from(self, target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float, float]:
         """PyBullet's solver from ``start``, refined from its own clipped answer until it is well inside the
-        tolerance (a 20th of it); when that falls short, its null-space variant (joint limits known to the solver,
-        pulled toward ``start``). The best joints and their residual."""
-        q0 = self._within_limits(start)
-        best = (q0, *pose_error(self.forward(q0), target))
-        for limits in (False, True):
-            best = self._refine(target, q0, limits, best)
-            if self._within(best[1], best[2]):
-                break
-        return best
-
-    def _refine(self, target: np.ndarray, q0: np.ndarray, limits: bool,
-                best: tuple[np.ndarray, float, float]) -> tuple[np.ndarray, float, float]:
+        tolerance (a 20th of it); the best joints and their residual."""
         p = self.params
         position = target[:3, 3].tolist()
         orientation = Rotation.from_matrix(target[:3, :3]).as_quat().tolist()
-        extra = {}
-        if limits:
-            fingers = [model.FINGER_OPEN] * len(model.FINGER_INDICES)
-            extra = {"lowerLimits": [*self.lower, 0.0, 0.0], "upperLimits": [*self.upper, *fingers],
-                     "jointRanges": [*(self.upper - self.lower), *fingers], "restPoses": [*q0, *fingers]}
-        q = q0
+        q = self._within_limits(start)
+        best = (q, *pose_error(self.forward(q), target))
         for _ in range(p.ik_refinements):
             self._set(q)
             answer = pb.calculateInverseKinematics(self.body, model.FLANGE_INDEX, position, orientation,
                                                    maxNumIterations=p.ik_iterations, residualThreshold=p.ik_residual,
-                                                   jointDamping=self._damping, physicsClientId=self.client, **extra)
+                                                   jointDamping=self._damping, physicsClientId=self.client)
             q = self._within_limits(np.asarray(answer[:7]))
             dp, dr = pose_error(self.forward(q), target)
             if dp + np.deg2rad(dr) * ROTATION_WEIGHT < best[1] + np.deg2rad(best[2]) * ROTATION_WEIGHT:
@@ -167,8 +152,8 @@ class PandaKinematics:
 
     def _unreachable(self, target: np.ndarray, dp: float, dr: float, starts: int) -> UnreachableError:
         p = self.params
-        rpy = np.rad2deg(Rotation.from_matrix(target[:3, :3]).as_euler("xyz")).round(1).tolist()
+        axis = np.round(target[:3, 2], 3).tolist()
         return UnreachableError(
-            f"Panda IK: no joints put the flange at {np.round(target[:3, 3], 3).tolist()} m, rpy {rpy} deg (base "
+            f"Panda IK: no joints put the flange at {np.round(target[:3, 3], 3).tolist()} m, approach {axis} (base "
             f"frame): best of {starts} starts is {1000 * dp:.1f} mm / {dr:.2f} deg off (tolerance "
             f"{1000 * p.ik_tolerance_m:.1f} mm / {p.ik_tolerance_deg} deg)")

@@ -24,9 +24,11 @@ PREFIX = "panda/"
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 """Collision bits of robot geoms: they touch geoms of contype 1 (MuJoCo's default) and not each other."""
 ARM_KP = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
-ARM_DAMPING = (100.0, 100.0, 80.0, 80.0, 20.0, 20.0, 20.0)
+ARM_DAMPING = (60.0, 60.0, 40.0, 40.0, 8.0, 8.0, 8.0)
 """Joint damping (N m s/rad), not actuator kv: MuJoCo's default Euler integrator takes joint damping implicitly and
-an actuator's velocity term explicitly, which goes unstable at these gains."""
+an actuator's velocity term explicitly, which goes unstable at these gains. Measured on a 25 cm move with a 23 deg
+turn: 100/80/20 lagged 41 mm (damping ate the force limits), 20/20/2 rang for 30 steps, this lags 8 mm and settles
+to 0.1 mm."""
 ARMATURE = 0.1
 FINGER_KP = 2000.0
 FINGER_DAMPING = 20.0

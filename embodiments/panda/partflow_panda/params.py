@@ -14,8 +14,9 @@ MAX_STEPS = 10_000
 class PandaParams:
     """IK tolerances, the drivers' gains and grip, and the execution profile for a position-controlled arm.
 
-    The profile's step sizes are per control step; the defaults suit a control step of 1/30 to 1/20 s (0.2-0.36 m/s
-    on free moves, well inside the Panda's 1.7 m/s), and the drivers' position loops settle within a few steps."""
+    The profile's step sizes are per control step, chosen for the tabletop's 0.02 s: free moves at 0.6 m/s (the
+    Panda's limit is 1.7 m/s), the approach at 0.25 m/s, wrist turns at 2.2 rad/s (its joints allow 2.2-2.6 rad/s,
+    which the drivers enforce on their joint targets)."""
 
     ik_tolerance_m: float = positive(0.002)
     ik_tolerance_deg: float = positive(1.0, hi=180)
