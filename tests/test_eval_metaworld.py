@@ -11,6 +11,10 @@ import time
 from pathlib import Path
 
 import metaworld  # noqa: F401
+import pytest
+
+from partflow.execution import ExecutionOutcome
+from partflow.plugins import load_plugins
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "examples" / "metaworld-oracle.toml"
@@ -36,6 +40,8 @@ def test_smoke_three_tasks_one_camera_two_seeds(tmp_path):
         for stage in ("segment", "generate", "track", "fit", "grasp", "execute"):
             assert stage in stages
     assert sum(e["success"] for e in episodes) >= 5, [(e["task"], e["seed"], e["attempts"]) for e in episodes]
+    outcomes = {a["outcome"] for e in episodes for a in e["attempts"] if "outcome" in a}
+    assert outcomes and outcomes <= {o.value for o in ExecutionOutcome}, outcomes  # the one policy's outcomes
     assert "paper (GT masks)" in (tmp_path / "results.md").read_text()
     assert (tmp_path / "success.png").stat().st_size > 1000
     assert (tmp_path / "config.toml").is_file()
@@ -70,3 +76,16 @@ def test_resuming_with_another_config_is_refused(tmp_path):
     run = _eval(tmp_path, "--tasks", "door-close", "--cameras", "corner", "--seeds", "0", "--set",
                 "planner.num_queries=50")
     assert run.returncode == 2 and "different config" in run.stderr
+
+
+def test_an_embodiment_that_cannot_adopt_the_sawyer_is_refused_before_any_episode(tmp_path):
+    """Meta-World's scenes offer only their resident Sawyer (mujoco, adopt); an embodiment that inserts itself (the
+    Panda) is a named UnsupportedPairError before the first episode, not a failure per episode."""
+    if "panda" not in load_plugins().registry.names("embodiment"):
+        pytest.skip("the panda embodiment (an inserting one) is not installed")
+    run = _eval(tmp_path, "--tasks", "door-close", "--cameras", "corner", "--seeds", "0", "--set",
+                "embodiment.name=panda")
+    assert run.returncode == 2, run.stderr
+    assert "cannot run in" in run.stderr and "adopts metaworld-sawyer" in run.stderr, run.stderr
+    assert not (tmp_path / "results.json").exists() or not json.loads((tmp_path / "results.json").read_text())[
+        "episodes"]

@@ -494,8 +494,9 @@ def test_closing_a_scene_releases_its_memory(suite: MetaWorldSuite) -> None:
     assert growth <= 60.0, f"RSS grew {growth:.0f} MiB from task 2 to task 6: {[round(r) for r in rss]}"
 
 
-def test_run_command_prints_no_traceback(tmp_path) -> None:
-    """`partflow run` on Meta-World (the README's command) exits 0 with no traceback and no ignored exception."""
+def test_run_command_prints_no_traceback_and_films_the_execution(tmp_path) -> None:
+    """`partflow run` on Meta-World (the README's command) exits 0 with no traceback and no ignored exception, and
+    films the execution through the closed loop's on_step and the scene's render_view."""
     exe = os.path.join(os.path.dirname(sys.executable), "partflow")
     env = {**os.environ, "MUJOCO_GL": "egl"}
     out = subprocess.run([exe, "run", "--config", str(ORACLE_CONFIG), "--set", "run.task=faucet-open",
@@ -503,3 +504,4 @@ def test_run_command_prints_no_traceback(tmp_path) -> None:
     assert out.returncode == 0, out.stderr[-3000:]
     assert "Traceback" not in out.stderr and "Exception ignored" not in out.stderr, out.stderr[-3000:]
     assert (tmp_path / "run" / "episode.json").is_file()
+    assert (tmp_path / "run" / "execution.png").stat().st_size > 10_000, "no execution film"
