@@ -34,7 +34,7 @@ class CameraSpec:
 
 CAMERAS: dict[str, CameraSpec] = {
     "front": CameraSpec("front", (-0.02, 0.32, TABLE_TOP + 0.68), (0.55, 0.0, TABLE_TOP + 0.10)),
-    "side": CameraSpec("side", (0.12, -0.72, TABLE_TOP + 0.55), (0.55, 0.0, TABLE_TOP + 0.11)),
+    "side": CameraSpec("side", (0.02, -0.62, TABLE_TOP + 0.56), (0.55, 0.0, TABLE_TOP + 0.11)),
     "overhead": CameraSpec("overhead", (0.20, 0.0, TABLE_TOP + 0.95), (0.53, 0.0, TABLE_TOP)),
 }
 """Every camera a tabletop scene renders; ``front`` and ``side`` are the defaults."""

@@ -21,6 +21,9 @@ LIFT = 0.08
 """Clearance (m) above the bowl's rim while a part is carried."""
 POUR_TILT = np.radians(115.0)
 """How far the cup is tilted over the bowl."""
+POUR_HEIGHT = 0.10
+"""Height (m) of the upright cup's bottom above the bowl's rim where the tilt starts (the hand holding the cup stays
+well above the table while it turns)."""
 
 
 def _segments(points: list[np.ndarray], weights: list[float] | None = None) -> Callable[[float], tuple[int, float]]:
@@ -66,7 +69,7 @@ def _carry(start: KinematicState, obj: str, goal_xyz: np.ndarray, rim_z: float) 
 def _pour(start: KinematicState, bowl_pose: np.ndarray, rim_z: float, height: float) -> Callable[[float], KinematicState]:
     """Carry the cup upright until its mouth is over the bowl's centre, then tilt it about its mouth."""
     c0 = start.roots["cup"]
-    mouth = np.array([*bowl_pose[:2, 3], rim_z + 0.03 + height])
+    mouth = np.array([*bowl_pose[:2, 3], rim_z + POUR_HEIGHT + height])
     direction = np.append(bowl_pose[:2, 3] - c0[:2, 3], 0.0)
     direction /= max(np.linalg.norm(direction), 1e-9)
     axis = np.cross([0.0, 0.0, 1.0], direction)

@@ -205,7 +205,7 @@ def _geometry(g: Geom) -> str:
     return f'<cylinder radius="{g.size[0]:.9g}" length="{2 * g.size[1]:.9g}"/>'
 
 
-def _link_xml(link: Link) -> str:
+def _link_xml(link: Link, visuals: bool) -> str:
     mass, com, inertia = link.inertial()
     parts = [f'  <link name="{link.name}">',
              f'    <inertial><origin xyz="{_f(com)}" rpy="0 0 0"/><mass value="{mass:.9g}"/>'
@@ -213,8 +213,9 @@ def _link_xml(link: Link) -> str:
              f'iyy="{inertia[1, 1]:.9g}" iyz="{inertia[1, 2]:.9g}" izz="{inertia[2, 2]:.9g}"/></inertial>']
     for i, g in enumerate(link.geoms):
         origin = f'<origin xyz="{_f(g.pos)}" rpy="{_f(g.rpy)}"/>'
-        parts.append(f'    <visual name="{link.name}_v{i}">{origin}<geometry>{_geometry(g)}</geometry>'
-                     f'<material name="{link.name}_m{i}"><color rgba="{_f(g.rgba)}"/></material></visual>')
+        if visuals:
+            parts.append(f'    <visual name="{link.name}_v{i}">{origin}<geometry>{_geometry(g)}</geometry>'
+                         f'<material name="{link.name}_m{i}"><color rgba="{_f(g.rgba)}"/></material></visual>')
         parts.append(f'    <collision name="{link.name}_c{i}">{origin}<geometry>{_geometry(g)}</geometry></collision>')
     parts.append("  </link>")
     return "\n".join(parts)
@@ -227,9 +228,10 @@ def _joint_xml(j: Joint) -> str:
             f'<dynamics damping="{j.damping:.9g}" friction="{j.friction:.9g}"/></joint>')
 
 
-def urdf_text(obj: ObjectModel) -> str:
-    """The URDF of ``obj``, with the ``<mujoco>`` compiler block MuJoCo needs to keep a fixed root as a body."""
-    body = "\n".join([_link_xml(k) for k in obj.links] + [_joint_xml(j) for j in obj.joints])
+def urdf_text(obj: ObjectModel, visuals: bool = True) -> str:
+    """The URDF of ``obj``, with the ``<mujoco>`` compiler block MuJoCo needs to keep a fixed root as a body;
+    ``visuals=False`` leaves out every ``<visual>`` (SAPIEN on CPU refuses them: it has no rendering device)."""
+    body = "\n".join([_link_xml(k, visuals) for k in obj.links] + [_joint_xml(j) for j in obj.joints])
     return (f'<?xml version="1.0"?>\n<robot name="{obj.name}">\n'
             '  <mujoco><compiler fusestatic="false" discardvisual="false" strippath="false"/></mujoco>\n'
             f"{body}\n</robot>\n")
@@ -242,9 +244,9 @@ def cache_dir() -> Path:
     return path
 
 
-def write_urdf(obj: ObjectModel) -> Path:
+def write_urdf(obj: ObjectModel, visuals: bool = True) -> Path:
     """Write ``obj``'s URDF once into :func:`cache_dir` (named by its content hash) and return the path."""
-    text = urdf_text(obj)
+    text = urdf_text(obj, visuals)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     path = cache_dir() / f"{obj.name}-{digest}.urdf"
     if not path.exists():
