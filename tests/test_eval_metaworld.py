@@ -89,3 +89,16 @@ def test_an_embodiment_that_cannot_adopt_the_sawyer_is_refused_before_any_episod
     assert "cannot run in" in run.stderr and "adopts metaworld-sawyer" in run.stderr, run.stderr
     assert not (tmp_path / "results.json").exists() or not json.loads((tmp_path / "results.json").read_text())[
         "episodes"]
+
+
+def test_the_sawyer_asked_to_run_in_an_inserting_suite_is_refused_before_any_episode(tmp_path):
+    """The tabletop suite offers PyBullet (inserted); the Sawyer only adopts Meta-World's resident robot."""
+    if "tabletop" not in load_plugins().registry.names("suite"):
+        pytest.skip("the tabletop suite (PyBullet, inserted robots) is not installed")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "partflow.cli", "eval", "--config", str(CONFIG), "--out", str(out), "--no-progress",
+           "--seeds", "0", "--set", "suite.name=tabletop"]
+    run = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
+    assert run.returncode == 2, run.stderr
+    assert "UnsupportedPairError" in run.stderr and "pybullet (inserted)" in run.stderr, run.stderr
+    assert "adopts metaworld-sawyer" in run.stderr and not (out / "results.json").exists()
