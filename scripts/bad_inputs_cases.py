@@ -394,7 +394,8 @@ def planner_cases() -> list[Case]:
             "run.seed=true", "video_generator.num_frames=0", "video_generator.num_frames=-3",
             "video_generator.spacing=0", "tracker.window=0", "tracker.levels=-1",
             "tracker.lucas-kanade.window=1000000", "suite.num_frames=0", "suite.width=0", "suite.fovy_deg=inf",
-            "suite.jitter_yaw_deg=nan", "suite.seed=-4"]
+            "suite.jitter_yaw_deg=nan", "suite.seed=-4",
+            "planner.grasp_rank_offset=2"]  # a planning argument of the closed loop now, no longer a config key
     return [Case(f"plan-{text}", "planner-options", (*TS_PLAN, "--set", text), timeout=90) for text in sets]
 
 

@@ -104,9 +104,12 @@ def test_cli_lists_all_roles_as_json():
     out = subprocess.run([sys.executable, "-m", "partflow.cli", "backends", "--json"], capture_output=True, text=True,
                          check=True)
     data = json.loads(out.stdout)
-    assert set(data["roles"]) == {"segmenter", "video_generator", "tracker", "grasp_detector", "embodiment", "suite"}
+    assert set(data["roles"]) == {"segmenter", "video_generator", "tracker", "grasp_detector", "embodiment",
+                                  "motion_planner", "suite"} == set(ROLES)
     names = {b["name"]: b["distribution"] for b in data["roles"]["tracker"]}
     assert names["lucas-kanade"] == "partflow-opencv"
+    suites = {b["name"]: b["runs_on"] for b in data["roles"]["suite"]}
+    assert suites["testscene"] == [], "testscene's scenes hold no robot"
 
 
 # --- name conflicts and provenance: fake distributions through a patched importlib.metadata.entry_points ---------------
