@@ -8,6 +8,7 @@ The test scene: the planner with the scene's oracle future video, as in ``test_p
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -167,6 +168,9 @@ def test_rgbd_rigid_recovers_the_testscene_motions_within_5mm_and_2deg(registry,
     finally:
         scene.close()
     assert plan.tracks.source == "rgbd-rigid" and plan.reliable, plan.warnings
+    # the tracker's report travels in the tracks (Tracks.info) into the plan's evidence, JSON-ready
+    report = json.loads(json.dumps(plan.to_dict()))["evidence"]["tracker_info"]
+    assert len(report["motions_camera"]) == plan.video.num_frames and report["lost_at"] is None
     centre = np.median(plan.scene_flow.points[0][plan.scene_flow.valid[0]], axis=0)
     for n in range(1, len(truth)):
         dt, dr = pose_error(plan.part_poses[n], truth[n], reference_point=centre)
