@@ -113,18 +113,30 @@ class PandaKinematics:
         return starts
 
     def solve(self, target: np.ndarray, initial: np.ndarray | None = None) -> np.ndarray:
-        """Arm joints putting the flange at ``target`` (base frame) within the tolerances: the first start that gets
-        there, from ``initial`` first, then the fixed rest poses, then the seeded random starts. An unreached pose
-        is an :class:`UnreachableError` naming the pose and the best residual."""
+        """Arm joints putting the flange at ``target`` (base frame) within the tolerances. From ``initial``, the
+        first answer that gets there (a warm start keeps a trajectory on one branch); without it, or when it falls
+        short, the answer of the fixed rest poses and the seeded random starts that stays furthest from the joint
+        limits (relative to each joint's range: an arm that starts next to a limit cannot move on). An unreached
+        pose is an :class:`UnreachableError` naming the pose and the best residual."""
         target = self._check_target(target)
-        starts = self._starts(initial)
-        best = (np.inf, np.inf, np.inf)
+        if initial is not None:
+            q, dp, dr = self._from(target, check_joints(initial))
+            if self._within(dp, dr):
+                return q
+        starts = self._starts(None)
+        found, best = [], (np.inf, np.inf, np.inf)
         for start in starts:
             q, dp, dr = self._from(target, start)
             if self._within(dp, dr):
-                return q
+                found.append(q)
             best = min(best, (dp + np.deg2rad(dr) * ROTATION_WEIGHT, dp, dr))
-        raise self._unreachable(target, best[1], best[2], len(starts))
+        if found:
+            return max(found, key=self.limit_margin)
+        raise self._unreachable(target, best[1], best[2], len(starts) + (initial is not None))
+
+    def limit_margin(self, q: np.ndarray) -> float:
+        """The smallest distance of any joint from its limits, as a fraction of its range."""
+        return float(np.min(np.minimum(q - self.lower, self.upper - q) / (self.upper - self.lower)))
 
     def track(self, target: np.ndarray, current: np.ndarray) -> np.ndarray:
         """Joints for a driver following a commanded pose from ``current``: PyBullet's solver from there; when that
