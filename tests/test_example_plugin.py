@@ -55,3 +55,20 @@ def test_the_discovered_embodiment_is_used_by_the_planner(installed, tmp_path):
     assert not small["reliable"]
     assert small["reach"]["reachable_waypoints"] == 0
     assert any("leaves the embodiment's reach" in w for w in small["warnings"])
+
+
+def test_the_example_embodiment_runs_a_tabletop_episode_through_the_contract(installed, tmp_path):
+    """The outside package's PyBullet driver, inserted by the tabletop suite at its mount, executes a plan with the
+    core's one execution policy: the episode ends in success."""
+    _, env = installed
+    out = tmp_path / "episode"
+    cmd = [sys.executable, "-m", "partflow.cli", "run", "--config", str(ROOT / "examples" / "tabletop-oracle.toml"),
+           "--set", "embodiment.name=floating-gripper", "--set", "suite.simulator=pybullet",
+           "--set", "run.task=pick-place", "--out", str(out)]
+    run = subprocess.run(cmd, env={**env, "MUJOCO_GL": "egl"}, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    episode = json.loads((out / "episode.json").read_text())
+    assert episode["status"] == "success" and episode["success"], episode["attempts"]
+    assert episode["backends"]["embodiment"].startswith("floating-gripper (partflow-example-embodiment")
+    assert all(a["grasp_kind"] == "grasp" for a in episode["attempts"] if "outcome" in a)
+    assert (out / "execution.png").stat().st_size > 0
