@@ -338,7 +338,7 @@ def test_oracle_future_door_open(scenes) -> None:
     steps, success = scene.steps_taken, scene.success()
 
     video = scene.oracle_future("corner", num_frames=16)
-    info = scene.last_oracle_info
+    info = video.info
 
     # the expert solved the task in the copy, and nothing of that leaked into the episode
     assert info["expert_success"] and info["success_step"] is not None
@@ -385,8 +385,8 @@ def test_oracle_future_checks_its_options(scenes) -> None:
     with pytest.raises(InputError, match="camera"):
         scene.oracle_future("topview", 4)
     video = scene.oracle_future("corner2", 4, horizon=20, stop_at_success=False)  # too short to reach success
-    assert video.num_frames == 5 and not scene.last_oracle_info["expert_success"]
-    assert scene.last_oracle_info["frame_steps"][-1] == 20
+    assert video.num_frames == 5 and video.info["expert_success"] is False
+    assert video.info["frame_steps"][-1] == 20
 
 
 def test_above_table_mocap_box_keeps_only_the_floor() -> None:

@@ -157,7 +157,7 @@ class MetaWorldScene(Scene):
       :meth:`render_rgb` and :meth:`render_view` (for people; can show the robot)
     * parts: :attr:`task` (sentence), :meth:`part_ids` (grasped/touched sub-part), :attr:`tracked_body`,
       :meth:`tracked_geom_ids`, :meth:`tracked_pose`, :meth:`part_mask`, :meth:`tracked_mask`, :meth:`robot_geom_ids`
-    * oracle: :meth:`oracle_future`, :attr:`last_oracle_info`
+    * oracle: :meth:`oracle_future` (its diagnostics in the video's ``info``)
     * life cycle: :meth:`close` (also a context manager)
     """
 
@@ -168,8 +168,6 @@ class MetaWorldScene(Scene):
         self._closed = False
         self._renderer: mujoco.Renderer | None = None
         self._seed: int | None = None
-        self.last_oracle_info: dict[str, Any] = {}
-        """Diagnostics and timings of the last :meth:`oracle_future` call."""
         self._embodiment = embodiment
         self._driver: RobotDriver | None = None
 
@@ -421,7 +419,6 @@ class MetaWorldScene(Scene):
         self._restore_sim(self._save_sim())
         self._seed = int(seed)
         self._host.reset()
-        self.last_oracle_info = {}
         if self._embodiment is not None:
             self._driver = self._embodiment.connect(self._host, RobotSlot(SAWYER))
             self._driver.home()
@@ -515,7 +512,8 @@ class MetaWorldScene(Scene):
         Options: ``motion_threshold_m``, ``motion_threshold_deg`` (defaults from the suite's parameters),
         ``motion_reference`` (``"contact"`` or ``"start"``), ``horizon`` (env steps, default and upper bound
         ``max_steps``), ``stop_at_success`` (default True; False runs the expert to the horizon and ends the frames
-        there). Diagnostics and timings land in :attr:`last_oracle_info`.
+        there). Diagnostics and timings land in the video's ``info`` (``expert_success``: whether the expert
+        succeeded; ``success_step``, ``frame_steps``, timings).
         """
         self._check_open()
         t_start = time.perf_counter()
@@ -575,7 +573,7 @@ class MetaWorldScene(Scene):
         part_poses = np.stack([poses[k] for k in steps]).astype(np.float64)
         t_end = time.perf_counter()
 
-        self.last_oracle_info = {
+        info = {
             "camera": camera,
             "expert": self._policy_cls.__name__,
             "expert_success": success_step is not None,
@@ -591,7 +589,7 @@ class MetaWorldScene(Scene):
         }
         return RGBDVideo(rgb=rgb, depth=depth, intrinsics=self.intrinsics(camera),
                          world_from_camera=self.world_from_camera(camera), masks=masks,
-                         source="oracle-rollout", oracle=True, part_poses=part_poses)
+                         source="oracle-rollout", oracle=True, part_poses=part_poses, info=info)
 
     # ------------------------------------------------------------------------------------------------------------------
     # life cycle
@@ -612,7 +610,6 @@ class MetaWorldScene(Scene):
         self._driver = None
         self._embodiment = None
         self._host.close()
-        self.last_oracle_info = {}
         try:
             if renderer is not None:
                 _free_renderer(renderer)
