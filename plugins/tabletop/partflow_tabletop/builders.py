@@ -14,6 +14,9 @@ CLEARANCE = 0.004
 WALL = 0.006
 """Half thickness (m) of cabinet panels."""
 HANDLE_SHAPES = ("bar", "rod", "block")
+DOOR_HANDLE_INSET = 0.065
+"""Distance (m) from a door's free edge to its handle: a hand open around the handle keeps both fingers over the door
+(at 3.5 cm the outer finger reached past the edge into the carcass)."""
 """Handle shapes a cabinet's drawer or door is drawn with."""
 
 RGBA = tuple[float, float, float, float]
@@ -107,7 +110,8 @@ def door_cabinet(depth: float, width: float, height: float, plinth: float, shape
     bottom = c + 0.006
     door_half = (t, w, (h - bottom) / 2)
     door = Link("door", raised((box(door_half, (-t, w, (h + bottom) / 2), door_rgba),)
-                + handle_geoms(shape, -2 * t, (2 * w - 0.035, h / 2), min(0.6 * height, 0.12), True, handle_rgba),
+                + handle_geoms(shape, -2 * t, (2 * w - DOOR_HANDLE_INSET, h / 2), min(0.6 * height, 0.12), True,
+                               handle_rgba),
                 plinth))
     hinge = Joint("hinge", "revolute", "body", "door", (-d - c, -w, 0.0), (0.0, 0.0, 1.0), 0.0, 2.0, damping=0.5)
     return ObjectModel("cabinet", (_carcass(depth, width, height, plinth, body_rgba), door), (hinge,),

@@ -25,6 +25,8 @@ TASK_NAMES = ("open-drawer", "pick-place", "pour", "open-door")
 DOOR_SETBACK = 0.08
 """How much farther (m) a door cabinet stands than a drawer cabinet: an opening door swings its handle toward the
 robot by about its width."""
+CUP_RADIUS = 0.027
+"""Nominal inner radius (m) of the cup: at +20 % its outside (7.3 cm) still fits a 8 cm opening."""
 PLINTH = {False: 0.12, True: 0.08}
 """Nominal plinth height (m) under a drawer cabinet (False) and a door cabinet (True): it lifts the handle about 0.2 m
 above the table, so that a hand holding it horizontally keeps its palm clear of the table."""
@@ -128,7 +130,7 @@ def _draw(task: str, seed: int, rng: np.random.Generator) -> Layout:
     if task == "pour":
         spot_cup, spot_bowl = _two_spots(rng, 0.24)
         mug = bool(rng.uniform() < 0.5)
-        cp = builders.cup(_scale(rng, 0.03), _scale(rng, 0.09), _colour(rng), handle=mug)
+        cp = builders.cup(_scale(rng, CUP_RADIUS), _scale(rng, 0.09), _colour(rng), handle=mug)
         bwl = builders.bowl(_scale(rng, 0.085), _scale(rng, 0.045), _colour(rng))
         objects = (Placed(cp, pose((*spot_cup, TABLE_TOP), float(rng.uniform(-np.pi, np.pi)))),
                    Placed(bwl, pose((*spot_bowl, TABLE_TOP), float(rng.uniform(-np.pi, np.pi)))))
