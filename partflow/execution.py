@@ -72,9 +72,8 @@ class ExecutionProfile:
     """Following stops as 'stalled' when the hand lags the command by stall_distance_m while moving less than
     stall_speed_m per step, for stall_steps steps in a row."""
     transit_joint_step_rad: float = positive(0.05)
-    """Largest joint motion per step along a planned joint-space transit."""
-    transit_check_m: float = positive(0.02)
-    """Spacing of the collision checks along the straight cross-over move (joint-space drivers)."""
+    """Largest joint motion per step on a joint-space move to the pre-grasp (also the spacing of its collision
+    checks)."""
     transit_settle_rad: float = positive(0.01)
     """After a planned transit the arm is held on its last joint target until every joint is this close to it..."""
     transit_settle_steps: int = count(200, hi=MAX_PHASE_STEPS)
@@ -86,8 +85,8 @@ class ExecutionProfile:
 
 @dataclass
 class TransitRecord:
-    """A joint-space transit, planned because the straight cross-over collides. ``failure`` says why the motion
-    planner found no path (the straight move was then taken); its planning time counts either way."""
+    """A joint-space transit, planned because the straight joint move to the pre-grasp collides. ``failure`` says
+    why the motion planner found no path (the straight move was then taken); its planning time counts either way."""
 
     planning_s: float
     waypoints: int
@@ -266,45 +265,43 @@ class ExecutionPolicy:
         return [up, over, pre]
 
     def _transit(self, pre: np.ndarray, pre_joints: np.ndarray) -> None:
-        """The straight cross-over, or, for a joint-space driver with a motion planner when the straight move would
-        collide, a planned collision-free joint path. When the planner finds none (the hand touches the part it just
-        released, the pre-grasp sits within the collision margin), the straight move is taken: it may still get
-        through, and a stall then ends the plan."""
-        waypoints = self._cross_over(pre)
-        planned = (self.driver.joint_space and self.motion_planner is not None and self._collides(waypoints)
-                   and self._planned_transit(pre_joints))
-        if planned:
-            self.s.target = pre
+        """To the pre-grasp. A joint-space driver moves its joints straight to the planned pre-grasp solution (the
+        IK branch the plan's waypoints were solved on), through a motion planner's collision-free path when that
+        straight move would collide; other drivers take the Cartesian cross-over (rise, cross, descend)."""
+        if not self.driver.joint_space:
+            for waypoint in self._cross_over(pre):
+                self._move(waypoint, self.p.move_step_m)
             return
-        for waypoint in waypoints:
-            self._move(waypoint, self.p.move_step_m)
-
-    def _collides(self, waypoints: list[np.ndarray]) -> bool:
-        """Whether the straight cross-over, checked in the host every ``transit_check_m``, touches anything."""
-        poses = densify(np.stack([self._command(), *waypoints]), self.p.transit_check_m, self.p.move_step_deg)
-        joints = self.driver.joint_state()
-        for pose in poses:
-            try:
-                joints = self.reach.solve(pose, joints)
-            except UnreachableError:
-                return True
-            if not self.driver.collision_free(joints):
-                return True
-        return False
-
-    def _planned_transit(self, goal: np.ndarray) -> bool:
-        """Follow a planned joint path to ``goal``; False (nothing moved) when the planner found none."""
         start = self.driver.joint_state()
+        path = np.stack([start, pre_joints])
+        if self.motion_planner is not None and not self._joint_path_free(start, pre_joints):
+            path = self._planned_path(start, pre_joints)
+        self._follow_joints(path)
+        self.s.target = pre
+
+    def _joint_path_free(self, start: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether the straight joint move, checked in the host every ``transit_joint_step_rad``, touches nothing."""
+        n = max(1, int(np.ceil(np.max(np.abs(goal - start)) / self.p.transit_joint_step_rad)))
+        return all(self.driver.collision_free(start + (goal - start) * k / n) for k in range(1, n + 1))
+
+    def _planned_path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The motion planner's collision-free path; when it finds none (the hand touches the part it just
+        released, the pre-grasp sits within the collision margin) the straight move, which may still get through
+        (a stall then ends the plan). The planning time is recorded either way."""
         lower, upper = self.driver.joint_limits()
         t0 = time.perf_counter()
         try:
             path = self.motion_planner.plan_path(start, goal, lower, upper, self.driver.collision_free)
         except PlanningError as exc:
             self.s.transit = TransitRecord(time.perf_counter() - t0, 0, f"{type(exc).__name__}: {exc}")
-            return False
+            return np.stack([start, goal])
         self.s.transit = TransitRecord(path.planning_s, len(path.waypoints))
-        previous = start
-        for q in path.waypoints[1:]:
+        return np.asarray(path.waypoints, dtype=np.float64)
+
+    def _follow_joints(self, path: np.ndarray) -> None:
+        """Joint targets along ``path``, at most ``transit_joint_step_rad`` apart, then held until the arm is there."""
+        previous = path[0]
+        for q in path[1:]:
             n = max(1, int(np.ceil(np.max(np.abs(q - previous)) / self.p.transit_joint_step_rad)))
             for k in range(1, n + 1):
                 self._joint_step(previous + (q - previous) * k / n)
@@ -313,7 +310,6 @@ class ExecutionPolicy:
             if np.max(np.abs(self.driver.joint_state() - previous)) <= self.p.transit_settle_rad:
                 break
             self._joint_step(previous)
-        return True
 
     def _joint_step(self, joints: np.ndarray) -> None:
         if self.s.steps >= self.budget:

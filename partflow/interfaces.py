@@ -136,6 +136,10 @@ class Embodiment(Backend):
     supports: ClassVar[tuple[Support, ...]] = ()
     """Where it runs: each simulator it has a driver for, and whether it inserts its model there or adopts a resident
     robot (checked against a suite before any episode runs)."""
+    waypoint_joint_step_rad: ClassVar[float | None] = None
+    """The most any joint may move between two consecutive waypoints of a plan (they are about a centimetre apart):
+    a larger IK jump is a change of branch the arm cannot follow, and the planner counts that waypoint unreachable.
+    None: not checked (IK that cannot jump, such as a mocap-driven hand)."""
 
     @abstractmethod
     def end_effector(self) -> EndEffectorFacts:

@@ -319,13 +319,19 @@ class Planner:
         pregrasp = previous
         joints: list[np.ndarray | None] = []
         worst_mm = worst_deg = 0.0
+        bound = type(reach.embodiment).waypoint_joint_step_rad
         for n, pose in enumerate(flange):
             try:
-                previous = reach.solve(pose, previous)
+                solution = reach.solve(pose, previous)
+                jump = float(np.max(np.abs(solution - previous)))
+                if bound is not None and n > 0 and jump > bound:
+                    raise UnreachableError(f"IK changes branch: a joint moves {jump:.2f} rad from the previous "
+                                           f"waypoint (the embodiment allows {bound:.2f})")
             except UnreachableError as exc:
                 joints.extend([None] * (len(trajectory) - n))
                 error = f"waypoint {n} of {len(trajectory)}: {exc}"
                 break
+            previous = solution
             joints.append(previous)
             mm, deg = reach.error(pose, previous)
             worst_mm, worst_deg = max(worst_mm, mm), max(worst_deg, deg)

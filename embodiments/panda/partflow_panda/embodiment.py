@@ -39,6 +39,7 @@ class PandaEmbodiment(Embodiment):
     """The Franka Panda arm with its parallel-jaw hand, inserted into PyBullet or MuJoCo scenes."""
 
     supports = (Support(Simulator.PYBULLET, Meeting.INSERT), Support(Simulator.MUJOCO, Meeting.INSERT))
+    waypoint_joint_step_rad = 0.5  # waypoints ~1 cm apart: a bigger jump is a change of IK branch
 
     def __init__(self, params: PandaParams | None = None) -> None:
         super().__init__(params or PandaParams())
