@@ -11,10 +11,8 @@ import time
 from pathlib import Path
 
 import metaworld  # noqa: F401
-import pytest
 
 from partflow.execution import ExecutionOutcome
-from partflow.plugins import load_plugins
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "examples" / "metaworld-oracle.toml"
@@ -81,8 +79,6 @@ def test_resuming_with_another_config_is_refused(tmp_path):
 def test_an_embodiment_that_cannot_adopt_the_sawyer_is_refused_before_any_episode(tmp_path):
     """Meta-World's scenes offer only their resident Sawyer (mujoco, adopt); an embodiment that inserts itself (the
     Panda) is a named UnsupportedPairError before the first episode, not a failure per episode."""
-    if "panda" not in load_plugins().registry.names("embodiment"):
-        pytest.skip("the panda embodiment (an inserting one) is not installed")
     run = _eval(tmp_path, "--tasks", "door-close", "--cameras", "corner", "--seeds", "0", "--set",
                 "embodiment.name=panda")
     assert run.returncode == 2, run.stderr
@@ -91,14 +87,14 @@ def test_an_embodiment_that_cannot_adopt_the_sawyer_is_refused_before_any_episod
         "episodes"]
 
 
-def test_the_sawyer_asked_to_run_in_an_inserting_suite_is_refused_before_any_episode(tmp_path):
-    """The tabletop suite offers PyBullet (inserted); the Sawyer only adopts Meta-World's resident robot."""
-    if "tabletop" not in load_plugins().registry.names("suite"):
-        pytest.skip("the tabletop suite (PyBullet, inserted robots) is not installed")
+def test_the_sawyer_asked_to_run_in_the_tabletop_suite_in_pybullet_is_refused_before_any_episode(tmp_path):
+    """The Sawyer inserts itself into the tabletop suite in MuJoCo only: its PyBullet scenes (the suite's default
+    simulator) are a named UnsupportedPairError, exit 2, before any episode, and the message says where it runs."""
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "partflow.cli", "eval", "--config", str(CONFIG), "--out", str(out), "--no-progress",
-           "--seeds", "0", "--set", "suite.name=tabletop"]
+           "--seeds", "0", "--set", "suite.name=tabletop", "--set", "suite.simulator=pybullet"]
     run = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
     assert run.returncode == 2, run.stderr
     assert "UnsupportedPairError" in run.stderr and "pybullet (inserted)" in run.stderr, run.stderr
-    assert "adopts metaworld-sawyer" in run.stderr and not (out / "results.json").exists()
+    assert "adopts metaworld-sawyer" in run.stderr and "mujoco (inserted)" in run.stderr, run.stderr
+    assert not (out / "results.json").exists()

@@ -130,9 +130,10 @@ def test_execution_profile_comes_from_the_params(registry):
         p.move_step_m, p.follow_step_m, p.clearance_m, p.lead_frames)
 
 
-def test_the_sawyer_runs_only_where_it_can_adopt_metaworlds_sawyer(sawyer, suite):
-    (support,) = type(sawyer).supports
-    assert support == Support(Simulator.MUJOCO, Meeting.ADOPT, "metaworld-sawyer") == suite.robot_support()
+def test_the_sawyer_adopts_metaworlds_sawyer_and_inserts_itself_only_into_mujoco(sawyer, suite):
+    adopt, insert = type(sawyer).supports
+    assert adopt == Support(Simulator.MUJOCO, Meeting.ADOPT, "metaworld-sawyer") == suite.robot_support()
+    assert insert == Support(Simulator.MUJOCO, Meeting.INSERT)
     check_support(sawyer.label, type(sawyer).supports, suite.label, suite.robot_support())
     pybullet = Support(Simulator.PYBULLET, Meeting.INSERT)
     with pytest.raises(UnsupportedPairError, match=r"cannot run in .*pybullet \(inserted\).*adopts metaworld-sawyer"):
@@ -142,6 +143,8 @@ def test_the_sawyer_runs_only_where_it_can_adopt_metaworlds_sawyer(sawyer, suite
             sawyer.connect(scene.host, RobotSlot(pybullet, mount=np.eye(4)))
         with pytest.raises(UnsupportedPairError, match="insert"):
             sawyer.insert(scene.host, RobotSlot(pybullet, mount=np.eye(4)))
+        with pytest.raises(UnsupportedPairError, match="MetaWorldHost"):  # a Meta-World scene has no room for one
+            sawyer.insert(scene.host, RobotSlot(insert, mount=np.eye(4)))
 
 
 def test_grasp_offset_puts_the_canonical_origin_between_the_fingertips(sawyer, suite):

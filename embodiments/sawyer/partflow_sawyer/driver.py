@@ -1,28 +1,30 @@
-"""The Sawyer's driver in a Meta-World scene: the execution policy's verbs on a :class:`MetaWorldHost`.
+"""The Sawyer's driver: the execution policy's verbs on the Sawyer's hand mocap weld, in a Meta-World scene (the
+resident robot, :class:`~partflow_sawyer.hosts.MetaWorldSawyer`) or inserted into another MuJoCo world
+(:class:`~partflow_sawyer.hosts.InsertedSawyer`).
 
-The hand is welded to a mocap body; the driver commands the hand in full SE(3) by setting the mocap target
-(:meth:`MetaWorldHost.set_mocap_target`), and each :meth:`SawyerDriver.step` is one Meta-World ``env.step``. The
-weld is soft: under gravity, a held part's weight or a stretched arm the hand settles centimetres short of the
-target, so the mocap leads the commanded pose by an integral of the hand's position error (``weld_gain``, capped at
-``weld_lead_max_m``), as Meta-World's own experts do by commanding deltas from the hand.
+The hand is welded to a mocap body; the driver commands the hand in full SE(3) by setting the mocap target, and each
+:meth:`SawyerDriver.step` is one control step of the host (in Meta-World one ``env.step``). The weld is soft: under
+gravity, a held part's weight or a stretched arm the hand settles centimetres short of the target, so the mocap
+leads the commanded pose by an integral of the hand's position error (``weld_gain``, capped at ``weld_lead_max_m``),
+as Meta-World's own experts do by commanding deltas from the hand.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from partflow_metaworld.host import GRIPPER_CLOSED, GRIPPER_OPEN, MetaWorldHost
+from partflow_metaworld.host import GRIPPER_CLOSED, GRIPPER_OPEN
 from scipy.spatial.transform import Rotation
 
 from partflow.errors import InputError
 from partflow.robots import RobotDriver, RobotPlacement
 from partflow.types import check_pose
+from partflow_sawyer.hosts import InsertedSawyer, SawyerHost
 from partflow_sawyer.kinematics import ARM_JOINTS, HAND_BODY
+from partflow_sawyer.mujoco_model import ROBOT_ROOT
 from partflow_sawyer.params import SawyerParams
 
 FINGER_BODIES = ("rightclaw", "leftclaw")
 """The two finger bodies (each with its pad below it)."""
-ROBOT_ROOT = "base"
-"""The root body of the Sawyer in every Meta-World scene."""
 
 
 def quat_wxyz(rotation: np.ndarray) -> np.ndarray:
@@ -41,23 +43,36 @@ def subtree(model, root: int) -> set[int]:
 
 
 class SawyerDriver(RobotDriver):
-    """Meta-World's resident Sawyer, driven through its hand's mocap weld and Meta-World's gripper action."""
+    """A Sawyer driven through its hand's mocap weld and Meta-World's gripper action, on either host."""
 
-    def __init__(self, host: MetaWorldHost, params: SawyerParams, max_width: float) -> None:
+    def __init__(self, host: SawyerHost, params: SawyerParams, max_width: float,
+                 home_joints: np.ndarray | None = None) -> None:
+        """``home_joints``: the arm configuration :meth:`home` puts an inserted Sawyer in (a Meta-World scene homes
+        its own Sawyer at every reset)."""
         self.host, self.p, self.max_width = host, params, float(max_width)
+        self._home = None if home_joints is None else np.asarray(home_joints, dtype=np.float64).copy()
         model = host.model
-        self._hand = model.body(HAND_BODY).id
-        self._qpos_adr = np.array([model.joint(name).qposadr[0] for name in ARM_JOINTS])
-        robot = subtree(model, model.body(ROBOT_ROOT).id)
+        self._hand = model.body(host.name(HAND_BODY)).id
+        joints = [model.joint(host.name(name)) for name in ARM_JOINTS]
+        self._qpos_adr = np.array([j.qposadr[0] for j in joints])
+        self._dof_adr = np.array([j.dofadr[0] for j in joints])
+        robot = subtree(model, model.body(host.name(ROBOT_ROOT)).id)
         self._robot = robot | {b for b in range(model.nbody) if model.body_mocapid[b] >= 0}
-        self._fingers = [subtree(model, model.body(name).id) for name in FINGER_BODIES]
-        self._placement = RobotPlacement(np.eye(4), host.workspace)
+        self._fingers = [subtree(model, model.body(host.name(name)).id) for name in FINGER_BODIES]
         self._target: np.ndarray | None = None
         self._lead = np.zeros(3)
 
     def placement(self) -> RobotPlacement:
-        """Identity base (the Sawyer's kinematics work in Meta-World's world frame); the workspace is the mocap box."""
-        return self._placement
+        """The host's placement: in Meta-World the identity base (the Sawyer's kinematics work in its world frame)
+        and the mocap box; inserted, the base frame at the mount and a workspace from the kinematics."""
+        return self.host.placement
+
+    def home(self) -> None:
+        """An inserted Sawyer: the arm at its home joints, fingers open, the mocap on the hand, no command, no lead.
+        In Meta-World nothing (the scene's reset homes its Sawyer)."""
+        self._target, self._lead = None, np.zeros(3)
+        if isinstance(self.host, InsertedSawyer) and self._home is not None:
+            self.host.home(self._qpos_adr, self._dof_adr, self._home, self._hand)
 
     def ee_pose(self) -> np.ndarray:
         """The world pose of the ``hand`` body (the flange)."""

@@ -1,5 +1,6 @@
 """The Sawyer embodiment: end-effector facts, grasp offset, finger collision model, pure IK/FK, and its driver in
-Meta-World's MuJoCo scenes (where it adopts the resident Sawyer, see :mod:`partflow_sawyer.driver`).
+MuJoCo: it adopts the resident Sawyer of Meta-World's scenes, and inserts Meta-World's Sawyer model into any other
+MuJoCo world at the mount a suite gives (the tabletop suite; see :mod:`partflow_sawyer.mujoco_model`).
 
 Hand frame facts (measured on the model): the fingers close along the hand's y axis and point along its x axis; the
 point between the fingertips sits 4.5 cm along x from the hand origin; the pads open to 9.4 cm between centres.
@@ -14,7 +15,18 @@ import numpy as np
 from partflow.end_effector import EndEffectorFacts
 from partflow.execution import ExecutionProfile
 from partflow.interfaces import Embodiment, GripperModel
-from partflow.robots import Host, Meeting, RobotDriver, RobotSlot, Simulator, Support, UnsupportedPairError
+from partflow.robots import (
+    Host,
+    Meeting,
+    MuJoCoHost,
+    RobotDriver,
+    RobotPlacement,
+    RobotSlot,
+    Simulator,
+    Support,
+    UnsupportedPairError,
+    Workspace,
+)
 from partflow_sawyer.params import SawyerParams
 
 if TYPE_CHECKING:
@@ -29,7 +41,9 @@ PAD_HALF = (0.003, 0.015, 0.045)  # pad box half extents in the canonical frame 
 MAX_WIDTH = 0.094 - 2 * PAD_HALF[0]
 
 METAWORLD_SAWYER = Support(Simulator.MUJOCO, Meeting.ADOPT, "metaworld-sawyer")
-"""Where this embodiment runs: it adopts the Sawyer that Meta-World's scenes hold."""
+"""It adopts the Sawyer that Meta-World's scenes hold..."""
+MUJOCO_INSERTED = Support(Simulator.MUJOCO, Meeting.INSERT)
+"""...and inserts Meta-World's Sawyer model into other MuJoCo worlds."""
 
 GRASP_TURNS = (0.0, np.pi)
 """A two-finger grasp is unchanged by a half turn about its approach axis."""
@@ -45,11 +59,12 @@ CONTACT_TILT_DEG = 20.0
 class SawyerEmbodiment(Embodiment):
     """The Rethink Sawyer of Meta-World with its two-finger gripper."""
 
-    supports = (METAWORLD_SAWYER,)
+    supports = (METAWORLD_SAWYER, MUJOCO_INSERTED)
 
     def __init__(self, params: SawyerParams | None = None) -> None:
         super().__init__(params or SawyerParams())
         self._kinematics: SawyerKinematics | None = None
+        self._inserted: tuple[tuple[np.ndarray, np.ndarray], np.ndarray] | None = None
 
     # ------------------------------------------------------------------------------------------------------------------
     # embodiment description
@@ -112,13 +127,52 @@ class SawyerEmbodiment(Embodiment):
     # ------------------------------------------------------------------------------------------------------------------
     # execution
 
+    def insert(self, host: Host, slot: RobotSlot) -> None:
+        """Attach Meta-World's Sawyer to a MuJoCo host's world spec (before it compiles), its base frame at the
+        mount turned by :data:`~partflow_sawyer.mujoco_model.BASE_IN_MOUNT`."""
+        self._check_inserted(host, slot)
+        from partflow_sawyer.mujoco_model import attach_sawyer
+
+        attach_sawyer(host.spec, slot.mount)
+
     def connect(self, host: Host, slot: RobotSlot) -> RobotDriver:
-        """A :class:`~partflow_sawyer.driver.SawyerDriver` of the Sawyer a Meta-World host holds."""
+        """A :class:`~partflow_sawyer.driver.SawyerDriver` of the Sawyer a Meta-World host holds, or of the one
+        :meth:`insert` put into another MuJoCo host."""
         from partflow_metaworld.host import MetaWorldHost
 
         from partflow_sawyer.driver import SawyerDriver
+        from partflow_sawyer.hosts import InsertedSawyer, MetaWorldSawyer
 
-        if slot.support != METAWORLD_SAWYER or not isinstance(host, MetaWorldHost):
-            raise UnsupportedPairError(f"{self.label} drives only the Sawyer of a Meta-World scene "
-                                       f"({METAWORLD_SAWYER}); got {slot.support} on a {type(host).__name__}")
-        return SawyerDriver(host, self.params, MAX_WIDTH)
+        if slot.support == METAWORLD_SAWYER and isinstance(host, MetaWorldHost):
+            return SawyerDriver(MetaWorldSawyer(host), self.params, MAX_WIDTH)
+        self._check_inserted(host, slot)
+        box, home = self._inserted_facts()
+        return SawyerDriver(InsertedSawyer(host, self.inserted_placement(slot.mount, box)), self.params, MAX_WIDTH,
+                            home_joints=home)
+
+    def inserted_placement(self, mount: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None = None
+                           ) -> RobotPlacement:
+        """Where an inserted Sawyer stands for a suite's ``mount``: its base frame, and the world box around the
+        kinematics' reach box (:meth:`~partflow_sawyer.kinematics.SawyerKinematics.reach_box`)."""
+        from partflow_sawyer.mujoco_model import base_pose
+
+        base = base_pose(mount)
+        low, high = box if box is not None else self._inserted_facts()[0]
+        corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
+        world = corners @ base[:3, :3].T + base[:3, 3]
+        return RobotPlacement(base, Workspace(tuple(map(float, world.min(axis=0))), tuple(map(float, world.max(axis=0)))))
+
+    def _inserted_facts(self) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+        """The base-frame reach box and the home joints of an inserted Sawyer (computed once)."""
+        if self._inserted is None:
+            self._inserted = (self.kinematics.reach_box(), self.kinematics.inserted_home())
+        return self._inserted
+
+    def _check_inserted(self, host: Host, slot: RobotSlot) -> None:
+        from partflow_metaworld.host import MetaWorldHost
+
+        if slot.support != MUJOCO_INSERTED or not isinstance(host, MuJoCoHost) or isinstance(host, MetaWorldHost):
+            raise UnsupportedPairError(
+                f"{self.label} runs on {', '.join(str(s) for s in self.supports)}: it adopts the Sawyer of a "
+                f"Meta-World scene or inserts itself into another MuJoCo world; got {slot.support} on a "
+                f"{type(host).__name__}")

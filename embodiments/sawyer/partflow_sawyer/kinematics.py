@@ -22,6 +22,15 @@ HAND_BODY = "hand"
 HOME_JOINTS = np.array([1.889, -0.576, -0.977, 1.642, 0.943, 1.044, 2.293])
 """The arm after Meta-World's reset with the hand at (0, 0.6, 0.2) pointing down (door-open, basketball, assembly,
 shelf-place; measured, rounded to mrad): the start of every IK solve, besides a caller's warm start."""
+INSERTED_HOME_HAND = (0.0, 0.35, 0.45)
+"""Where an inserted Sawyer's hand waits (base frame, pointing down as at :data:`HOME_JOINTS`): 35 cm in front of
+the base and 45 cm above the surface it stands on. Meta-World's own home (0.6 m out, 0.2 m up) is where a tabletop
+cabinet stands."""
+WORKSPACE_FLOOR_M = 0.05
+"""The hand origin stays this high above the surface the base stands on (Meta-World's ``hand_low``: pointing down,
+the fingertips 4.5 cm below the hand just clear a table at the base's height)."""
+WORKSPACE_SAMPLES = 4096
+"""Random arm configurations (seeded) whose hand positions bound the workspace box."""
 
 
 def standalone_model() -> mujoco.MjModel:
@@ -66,6 +75,24 @@ class SawyerKinematics:
         pose[:3, :3] = self.data.xmat[self.hand].reshape(3, 3)
         pose[:3, 3] = self.data.xpos[self.hand]
         return pose
+
+    def inserted_home(self) -> np.ndarray:
+        """Arm joints with the hand at :data:`INSERTED_HOME_HAND`, oriented as at :data:`HOME_JOINTS` (solved from
+        there; deterministic)."""
+        target = self.forward(HOME_JOINTS)
+        target[:3, 3] = INSERTED_HOME_HAND
+        return self.inverse(target, HOME_JOINTS, restarts=0)
+
+    def reach_box(self, samples: int = WORKSPACE_SAMPLES, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """The base-frame box (low, high) of hand positions the arm reaches in front of its base (forward, +y >= 0)
+        and at least :data:`WORKSPACE_FLOOR_M` above the surface it stands on: the bounds of the hand over
+        ``samples`` seeded random configurations within the joint limits."""
+        rng = np.random.default_rng(seed)
+        points = np.array([self.forward(q)[:3, 3] for q in rng.uniform(self.lower, self.upper, (samples, 7))])
+        points = points[(points[:, 1] >= 0.0) & (points[:, 2] >= WORKSPACE_FLOOR_M)]
+        low, high = points.min(axis=0), points.max(axis=0)
+        low[1], low[2] = 0.0, WORKSPACE_FLOOR_M
+        return low, high
 
     def _error(self, target: np.ndarray) -> tuple[np.ndarray, float, float]:
         current = np.eye(4)
