@@ -154,6 +154,11 @@ class ExecutionRecorder:
         if self.enabled and (self._count % self.every == 1 or self.every == 1):
             self._grab()
 
+    def snapshot(self) -> None:
+        """Grab a picture now (the end state of an episode)."""
+        if self.enabled:
+            self._grab()
+
     def _grab(self) -> None:
         image = self.scene.render_view(self.camera)
         if image is None:
