@@ -15,6 +15,10 @@ from partflow_tabletop.layout import Layout
 from partflow_tabletop.objects import quat_matrix, quat_wxyz, write_urdf
 from partflow_tabletop.state import PhysicsWorld
 
+FRICTION = 1.0
+"""Sliding friction of every object, as MuJoCo's default for the geoms it imports from the URDF (PyBullet's own
+default is 0.5): a grip holds the same in both."""
+
 
 def _xyzw(r: np.ndarray) -> list[float]:
     w, x, y, z = quat_wxyz(r)
@@ -59,6 +63,8 @@ class PyBulletWorld(PyBulletHost, PhysicsWorld):
                 self._joints[m.name][info[1].decode()] = j
                 self._links[m.name][info[12].decode()] = j
                 pb.setJointMotorControl2(body, j, pb.VELOCITY_CONTROL, force=0, physicsClientId=c)
+            for link in self._links[m.name].values():
+                pb.changeDynamics(body, link, lateralFriction=FRICTION, physicsClientId=c)
             dyn = pb.getDynamicsInfo(body, -1, physicsClientId=c)
             self._inertial[m.name] = _matrix(dyn[3], dyn[4])
 
