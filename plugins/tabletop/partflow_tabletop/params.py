@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 from partflow.errors import ConfigError
+from partflow.params import check_fields, count, ranged
 
 SIMULATORS: tuple[str, ...] = ("pybullet", "mujoco")
 """Physics simulators a tabletop scene runs in (SAPIEN comes later: one more world class)."""
@@ -21,30 +22,31 @@ class TabletopParams:
 
     simulator: str = "pybullet"
     """Which physics runs the scene: ``pybullet`` or ``mujoco`` (rendering is MuJoCo's in both)."""
-    width: int = 320
+    width: int = count(320, minimum=MIN_IMAGE_SIZE, hi=MAX_IMAGE_SIZE)
     """Image width in pixels."""
-    height: int = 240
+    height: int = count(240, minimum=MIN_IMAGE_SIZE, hi=MAX_IMAGE_SIZE)
     """Image height in pixels."""
     cameras: tuple[str, ...] = DEFAULT_CAMERAS
     """Default cameras (the first is the default of ``partflow plan``); any of front, side, overhead."""
-    max_steps: int = 600
+    max_steps: int = count(600, hi=MAX_STEPS_CAP)
     """Episode cap in control steps."""
-    control_dt: float = 0.02
+    control_dt: float = ranged(0.02, lo=1e-4, hi=1.0)
     """Seconds of simulated time per control step (the same in every simulator)."""
-    timestep: float = 0.002
+    timestep: float = ranged(0.002, lo=1e-4, hi=0.01)
     """Physics time step in seconds; ``control_dt`` must be a whole number of them."""
-    settle_s: float = 0.5
+    settle_s: float = ranged(0.5, lo=0.0, hi=10.0)
     """Seconds the objects settle on the table at every reset (before the robot is placed)."""
-    max_depth: float = 5.0
+    max_depth: float = ranged(5.0, lo=0.1, hi=100.0)
     """Depth beyond this many metres (and background) is reported as 0 (no measurement)."""
-    drawer_fraction: float = 0.5
+    drawer_fraction: float = ranged(0.5, lo=0.05, hi=1.0)
     """open-drawer succeeds once the drawer is out this fraction of its travel."""
-    door_angle_deg: float = 60.0
+    door_angle_deg: float = ranged(60.0, lo=5.0, hi=110.0)
     """open-door succeeds once the door has turned this far."""
-    pour_angle_deg: float = 70.0
+    pour_angle_deg: float = ranged(70.0, lo=10.0, hi=150.0)
     """pour succeeds once the cup is tilted this far from upright with its mouth over the bowl."""
 
     def __post_init__(self) -> None:
+        check_fields(self)  # the ranges declared above; each message names its key
         if self.simulator not in SIMULATORS:
             raise ConfigError(f"unknown simulator {self.simulator!r}; the tabletop suite runs in {list(SIMULATORS)}")
         for key in ("width", "height"):
