@@ -91,6 +91,8 @@ class TransitRecord:
     planning_s: float
     waypoints: int
     failure: str = ""
+    steps: tuple[int, int] = (0, 0)
+    """The control steps (first, last) the robot spent on the joint-space move to the pre-grasp."""
 
 
 @dataclass
@@ -116,6 +118,7 @@ class ExecutionResult:
             out["held"] = self.held
         if self.transit is not None:
             out["transit"] = {"planning_s": self.transit.planning_s, "waypoints": self.transit.waypoints,
+                              "steps": list(self.transit.steps),
                               **({"failure": self.transit.failure} if self.transit.failure else {})}
         return out
 
@@ -276,7 +279,10 @@ class ExecutionPolicy:
         path = np.stack([start, pre_joints])
         if self.motion_planner is not None and not self._joint_path_free(start, pre_joints):
             path = self._planned_path(start, pre_joints)
+        first = self.s.steps + 1
         self._follow_joints(path)
+        if self.s.transit is not None:
+            self.s.transit.steps = (first, self.s.steps)
         self.s.target = pre
 
     def _joint_path_free(self, start: np.ndarray, goal: np.ndarray) -> bool:

@@ -105,7 +105,13 @@ def plan_on_scene(backends: Backends, config: ResolvedConfig, scene: Scene,
     if camera not in scene.all_cameras:
         raise ConfigError(f"unknown camera '{camera}'; this scene has {', '.join(scene.all_cameras)}")
     backends.bind_scene(scene)
+    placement = None
+    if backends.check_pairing() is not None:  # the scene holds the embodiment's robot: plan where it stands
+        with running(backends.suite):
+            driver = scene.driver
+        with running(backends.embodiment):
+            placement = driver.placement()
     with running(backends.suite):
         observation = scene.observe(camera)
-    plan = backends.planner(config).plan(observation, scene.task)
+    plan = backends.planner(config).plan(observation, scene.task, placement=placement)
     return plan, observation
