@@ -61,6 +61,12 @@ class ExecutionProfile:
     """Height above the pre-grasp (and the current hand) at which the hand crosses over the scene."""
     close_steps: int = count(12, hi=MAX_PHASE_STEPS)
     settle_steps: int = nonnegative(12, hi=MAX_PHASE_STEPS)
+    arrive_steps: int = nonnegative(0, hi=MAX_PHASE_STEPS)
+    """At the end of the plan, before settling, the last command is held for at most this many steps until the
+    flange is within ``arrive_m`` / ``arrive_deg`` of it (an arm that lags its command would otherwise let go of a
+    part short of where the video put it); 0 skips the wait."""
+    arrive_m: float = positive(0.005)
+    arrive_deg: float = positive(3.0, hi=180)
     release_steps: int = nonnegative(6, hi=MAX_PHASE_STEPS)
     push_lead_m: float = nonnegative(0.03)
     """For a contact, how far past the last waypoint the command leads along the push."""
@@ -252,7 +258,19 @@ class ExecutionPolicy:
             self._move(pose, self.p.follow_step_m, check_stall=True)
         if len(flange) > 1:
             self._lead(flange, closes)
+        self._arrive()
         self._hold(self.p.settle_steps)
+
+    def _arrive(self) -> None:
+        """Hold the last command until the flange is there (at most ``arrive_steps`` steps)."""
+        target = self._command()
+        for _ in range(self.p.arrive_steps):
+            pose = self.driver.ee_pose()
+            cos = (np.trace(pose[:3, :3].T @ target[:3, :3]) - 1) / 2
+            off_deg = float(np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0))))
+            if np.linalg.norm(pose[:3, 3] - target[:3, 3]) <= self.p.arrive_m and off_deg <= self.p.arrive_deg:
+                return
+            self._step(target)
 
     def _cross_over(self, pre: np.ndarray) -> list[np.ndarray]:
         """Rise, cross over above the pre-grasp, descend to it (the straight move)."""

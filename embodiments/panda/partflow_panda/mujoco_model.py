@@ -58,6 +58,13 @@ def _urdf_for_mujoco() -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+FINGER_BODIES = ("panda_leftfinger", "panda_rightfinger")
+FINGER_CONDIM = 4
+FINGER_FRICTION = (1.5, 0.01, 0.0001)
+"""Finger pad contacts: sliding friction above MuJoCo's default 1.0, and torsional friction (condim 4), so a block
+held between two pads does not slip out when the arm carries it."""
+
+
 def _position_actuator(spec: mujoco.MjSpec, name: str, joint: str, kp: float, force: float,
                        ctrl: tuple[float, float]) -> None:
     act = spec.add_actuator()
@@ -78,6 +85,10 @@ def panda_spec(grip_force_n: float) -> mujoco.MjSpec:
             body.gravcomp = 1.0
     for geom in spec.geoms:
         geom.contype, geom.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY
+    for body in spec.bodies:
+        if body.name in FINGER_BODIES:
+            for geom in body.geoms:  # pads with torsional friction: a held part does not spin out when carried
+                geom.condim, geom.friction = FINGER_CONDIM, list(FINGER_FRICTION)
     joints = {j.name: j for j in spec.joints}
     for i, name in enumerate(model.ARM_JOINTS):
         joint = joints[name]

@@ -48,6 +48,9 @@ class PandaParams:
     follow_step_m: float = positive(0.006)
     close_steps: int = count(15, hi=MAX_STEPS)
     settle_steps: int = nonnegative(10, hi=MAX_STEPS)
+    arrive_steps: int = nonnegative(40, hi=MAX_STEPS)
+    """At the end of a plan, hold the last command up to this many steps until the hand is there (the arm's position
+    loops lag a moving command by up to a centimetre)."""
     transit_joint_step_rad: float = positive(0.04)
 
     def __post_init__(self) -> None:

@@ -39,6 +39,10 @@ class MuJoCoWorld(MuJoCoHost, PhysicsWorld):
         spec.compiler.degree = False
         spec.option.timestep = timestep
         spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_MULTICCD)
+        # elliptic friction cones with a high impedance ratio: MuJoCo's advice for grasping (with the default
+        # pyramidal cones a part held between two fingers creeps out of them under its own weight)
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        spec.option.impratio = 10.0
         spec.visual.global_.offwidth = max(640, size[0])
         spec.visual.global_.offheight = max(480, size[1])
         spec.visual.quality.offsamples = 0
