@@ -55,6 +55,7 @@ def render(results_dir: Path, out: Path) -> str:
             cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
             lines.append(f"| {ref_name} (published) | - | " + " | ".join(cells) + f" | {ref.get('overall', 0):.1f} |")
         lines += _embodiment_rows(suite, entries, tasks)
+        lines += _figures(Path(results_dir), suite)
         lines += ["", "Median seconds per plan by stage:", "", "| run | " + " | ".join(
             sorted({k for _, _, s in entries for k in s["median_stage_s"]})) + " | overhead (all but generate, execute) | "
             "plan time (all but execute) |"]
@@ -68,6 +69,16 @@ def render(results_dir: Path, out: Path) -> str:
     lines += _training_rows(runs)
     lines += _video_report_rows(Path(results_dir))
     return "\n".join(lines) + "\n"
+
+
+def _figures(results_dir: Path, suite: str) -> list[str]:
+    """Pictures a results folder of this suite holds beside its runs (``results/<suite>-*/*.png`` without a
+    ``results.json``: e.g. the cross-embodiment figure), linked under the suite's table."""
+    out = []
+    for png in sorted(results_dir.glob(f"{suite}-*/*.png")):
+        if not (png.parent / "results.json").exists():
+            out += ["", f"![{png.parent.name}]({png.as_posix()})"]
+    return out
 
 
 def _embodiment_of(data: dict) -> tuple[str, str] | None:
