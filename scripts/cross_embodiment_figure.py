@@ -77,7 +77,7 @@ def draw(out: Path, args: argparse.Namespace, runs: dict[tuple[str, str], dict])
     video = first.video
     picks = np.unique(np.linspace(0, video.num_frames - 1, SNAPSHOTS).round().astype(int))
     rows = 1 + len(runs)
-    fig, axes = plt.subplots(rows, SNAPSHOTS, figsize=(2.4 * SNAPSHOTS, 2.0 * rows + 0.6), dpi=80, squeeze=False)
+    fig, axes = plt.subplots(rows, SNAPSHOTS, figsize=(2.4 * SNAPSHOTS, 2.0 * rows + 0.6), dpi=60, squeeze=False)
     for ax in axes.flat:
         ax.axis("off")
     for ax, i in zip(axes[0], picks):
