@@ -10,9 +10,9 @@ import mujoco
 import numpy as np
 
 from partflow.errors import ConfigError
-from partflow.robots import MuJoCoHost, RobotDriver, RobotPlacement, RobotSlot
+from partflow.robots import MuJoCoHost, RobotSlot
 from partflow_panda import model
-from partflow_panda.joint_target import JointTarget
+from partflow_panda.driver_base import PandaDriver
 from partflow_panda.kinematics import check_joints
 from partflow_panda.mujoco_model import PREFIX, arm_actuator, finger_actuator
 
@@ -28,16 +28,12 @@ def _ids(m: mujoco.MjModel, kind: mujoco.mjtObj, names: list[str]) -> np.ndarray
     return np.array(ids)
 
 
-class PandaMuJoCoDriver(RobotDriver):
+class PandaMuJoCoDriver(PandaDriver):
     """One Panda in a compiled :class:`MuJoCoHost`; the flange is the body ``panda/panda_grasptarget``."""
-
-    joint_space = True
 
     def __init__(self, embodiment: PandaEmbodiment, host: MuJoCoHost, slot: RobotSlot) -> None:
         self.embodiment, self.host = embodiment, host
-        self.params = embodiment.params
-        self.mount = np.asarray(slot.mount, dtype=np.float64)
-        self._base_inv = np.linalg.inv(self.mount)
+        super().__init__(embodiment, host, slot)
         m = host.model
         joints = _ids(m, mujoco.mjtObj.mjOBJ_JOINT, [PREFIX + n for n in model.ARM_JOINTS])
         fingers = _ids(m, mujoco.mjtObj.mjOBJ_JOINT, [PREFIX + n for n in model.FINGER_JOINTS])
@@ -54,31 +50,15 @@ class PandaMuJoCoDriver(RobotDriver):
         self._finger_geoms = [set(np.flatnonzero(m.geom_bodyid == b)) for b in finger_bodies]
         self._lower, self._upper = m.jnt_range[joints, 0].copy(), m.jnt_range[joints, 1].copy()
         self._scratch: tuple[mujoco.MjModel, mujoco.MjData] | None = None
-        self._arm = JointTarget(embodiment.kinematics, host.control_dt)
-        self._finger_target = model.FINGER_OPEN
         self.home()
 
     # verbs ----------------------------------------------------------------------------------------------------------
-    def placement(self) -> RobotPlacement:
-        return RobotPlacement(self.mount)
-
     def ee_pose(self) -> np.ndarray:
         d = self.host.data
         pose = np.eye(4)
         pose[:3, :3] = d.xmat[self._flange].reshape(3, 3)
         pose[:3, 3] = d.xpos[self._flange]
         return pose
-
-    def command_pose(self, pose: np.ndarray) -> None:
-        """IK of the base-frame pose on the private client, continuing from the last IK goal."""
-        self._arm.to_pose(self._base_inv @ np.asarray(pose, dtype=np.float64))
-
-    def command_joints(self, joints: np.ndarray) -> None:
-        self._arm.to_joints(joints)
-
-    def command_gripper(self, width: float) -> None:
-        max_width = self.embodiment.gripper_model().max_width
-        self._finger_target = float(np.clip(model.FINGER_OPEN - (max_width - width) / 2, 0.0, model.FINGER_OPEN))
 
     def joint_state(self) -> np.ndarray:
         return self.host.data.qpos[self._qpos].copy()

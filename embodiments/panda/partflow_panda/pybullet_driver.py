@@ -9,9 +9,9 @@ import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
-from partflow.robots import PyBulletHost, RobotDriver, RobotPlacement, RobotSlot
+from partflow.robots import PyBulletHost, RobotSlot
 from partflow_panda import model
-from partflow_panda.joint_target import JointTarget
+from partflow_panda.driver_base import PandaDriver
 from partflow_panda.kinematics import check_joints
 
 if TYPE_CHECKING:
@@ -38,41 +38,21 @@ def link_pose(body: int, link: int, client: int) -> np.ndarray:
     return pose
 
 
-class PandaPyBulletDriver(RobotDriver):
+class PandaPyBulletDriver(PandaDriver):
     """One Panda in a :class:`PyBulletHost`; the flange is link 11 (``panda_grasptarget``)."""
-
-    joint_space = True
 
     def __init__(self, embodiment: PandaEmbodiment, host: PyBulletHost, slot: RobotSlot, body: int) -> None:
         self.embodiment, self.host, self.body = embodiment, host, body
-        self.params = embodiment.params
-        self.mount = np.asarray(slot.mount, dtype=np.float64)
-        self._base_inv = np.linalg.inv(self.mount)
+        super().__init__(embodiment, host, slot)
         c = host.client
         info = [pb.getJointInfo(body, j, physicsClientId=c) for j in model.ARM_INDICES]
         self._lower, self._upper = np.array([i[8] for i in info]), np.array([i[9] for i in info])
         self._forces = [i[10] for i in info]
-        self._arm = JointTarget(embodiment.kinematics, host.control_dt)
-        self._finger_target = model.FINGER_OPEN
         self.home()
 
     # verbs ----------------------------------------------------------------------------------------------------------
-    def placement(self) -> RobotPlacement:
-        return RobotPlacement(self.mount)
-
     def ee_pose(self) -> np.ndarray:
         return link_pose(self.body, model.FLANGE_INDEX, self.host.client)
-
-    def command_pose(self, pose: np.ndarray) -> None:
-        """IK of the base-frame pose on the private client, continuing from the last IK goal."""
-        self._arm.to_pose(self._base_inv @ np.asarray(pose, dtype=np.float64))
-
-    def command_joints(self, joints: np.ndarray) -> None:
-        self._arm.to_joints(joints)
-
-    def command_gripper(self, width: float) -> None:
-        max_width = self.embodiment.gripper_model().max_width
-        self._finger_target = float(np.clip(model.FINGER_OPEN - (max_width - width) / 2, 0.0, model.FINGER_OPEN))
 
     def joint_state(self) -> np.ndarray:
         states = pb.getJointStates(self.body, model.ARM_INDICES, physicsClientId=self.host.client)
