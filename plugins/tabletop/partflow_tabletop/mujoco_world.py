@@ -14,7 +14,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from partflow.errors import ConfigError, PlanningError, SceneClosedError  # noqa: E402
+from partflow.errors import ConfigError, SceneClosedError  # noqa: E402
 from partflow.robots import MuJoCoHost  # noqa: E402
 from partflow_tabletop.cameras import CameraSpec  # noqa: E402
 from partflow_tabletop.layout import Layout  # noqa: E402
@@ -92,11 +92,8 @@ class MuJoCoWorld(MuJoCoHost, PhysicsWorld):
         return self._timestep * self._physics_steps
 
     def step(self) -> None:
-        if self.steps_taken >= self.max_steps:
-            raise PlanningError(f"the episode is over: {self.steps_taken} of {self.max_steps} control steps taken; "
-                                "reset() the scene before stepping again")
+        self.count_step()
         mujoco.mj_step(self.model, self.data, nstep=self._physics_steps)
-        self.steps_taken += 1
 
     # --- ObjectState / PhysicsWorld
     def link_pose(self, obj: str, link: str) -> np.ndarray:

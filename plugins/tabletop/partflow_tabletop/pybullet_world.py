@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
-from partflow.errors import PlanningError, SceneClosedError
+from partflow.errors import SceneClosedError
 from partflow.robots import PyBulletHost
 from partflow_tabletop.cameras import CameraSpec
 from partflow_tabletop.layout import Layout
@@ -84,13 +84,10 @@ class PyBulletWorld(PyBulletHost, PhysicsWorld):
         return self._timestep * self._physics_steps
 
     def step(self) -> None:
-        if self.steps_taken >= self.max_steps:
-            raise PlanningError(f"the episode is over: {self.steps_taken} of {self.max_steps} control steps taken; "
-                                "reset() the scene before stepping again")
+        self.count_step()
         c = self.client
         for _ in range(self._physics_steps):
             pb.stepSimulation(physicsClientId=c)
-        self.steps_taken += 1
 
     # --- ObjectState / PhysicsWorld
     def link_pose(self, obj: str, link: str) -> np.ndarray:

@@ -11,6 +11,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from partflow.errors import PlanningError
 from partflow_tabletop.layout import Layout
 
 
@@ -38,6 +39,16 @@ class PhysicsWorld(ObjectState):
 
     steps_taken: int
     """Control steps taken (:meth:`~partflow.robots.Host.step` calls) since the world was built."""
+
+    max_steps: int
+    """The episode's cap on control steps."""
+
+    def count_step(self) -> None:
+        """Count one control step; past the episode's cap a named error (both worlds' ``step`` start here)."""
+        if self.steps_taken >= self.max_steps:
+            raise PlanningError(f"the episode is over: {self.steps_taken} of {self.max_steps} control steps taken; "
+                                "reset() the scene before stepping again")
+        self.steps_taken += 1
 
     def finish_build(self) -> None:
         """End the build phase, after every robot was inserted (MuJoCo compiles here; nothing by default)."""
