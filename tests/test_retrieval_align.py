@@ -257,3 +257,54 @@ def test_retrieval_carries_a_block_to_where_the_demos_target_stands_now(tmp_path
     else:
         # shifted by the start offset alone, the demo's block leaves the view, far from the target
         assert "scene_fit" not in video.info and not video.masks[-1].any()
+
+
+def _wide_handle(pulled: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The drawer of :func:`_drawer` at yaw 0 with a handle twice as wide as the demo's."""
+    boxes, _ = _drawer(0.0, pulled)
+    (wall, wall_half), (handle, _) = boxes
+    return [(wall, wall_half), (handle, np.array([0.012, 0.10, 0.012]))]
+
+
+@pytest.mark.parametrize("appearance", ["demo", "current"])
+def test_appearance_current_moves_this_part_by_the_demos_motion(yawed_demo, appearance):
+    from partflow_registration.retrieval import RetrievalGenerator, part_centroid
+
+    rgb, depth, mask = _render(_wide_handle(0.0), part=1)
+    obs = Observation(rgb=rgb, depth=depth, intrinsics=K, world_from_camera=_camera(), camera="front")
+    video = RetrievalGenerator(RetrievalParams(data=str(yawed_demo), appearance=appearance)).generate(
+        obs, "pull the drawer", PartMask(mask=mask, source="test"))
+    pulled = part_centroid(video.depth[-1], video.masks[-1], K, _camera()) - part_centroid(depth, mask, K, _camera())
+    np.testing.assert_allclose(pulled, [-0.15, 0.0, 0.0], atol=0.01)
+    # the last frame shows this (wide) handle where the demo's motion took it, or the demo's narrow one
+    _, truth_depth, truth_mask = _render(_wide_handle(0.15), part=1)
+    _, _, demo_mask = _render(_drawer(0.0, 0.15)[0], part=1)
+    want = truth_mask if appearance == "current" else demo_mask
+
+    def extent(m: np.ndarray) -> tuple[int, int, int, int]:   # a splat nearing the camera has holes: compare boxes
+        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        return rows[0], rows[-1], cols[0], cols[-1]
+
+    np.testing.assert_allclose(extent(video.masks[-1]), extent(want), atol=2)
+    assert extent(truth_mask)[3] - extent(truth_mask)[2] > 1.5 * (extent(demo_mask)[3] - extent(demo_mask)[2])
+    if appearance == "current":
+        on = truth_mask & video.masks[-1]
+        assert np.median(np.abs(video.depth[-1][on] - truth_depth[on])) < 0.005
+
+
+def test_appearance_current_needs_recorded_part_poses(tmp_path):
+    from partflow_registration.retrieval import RetrievalGenerator
+
+    from partflow.dataset import Clip, write_clip
+    from partflow.errors import DatasetError
+
+    rendered = [_render(_drawer(0.0, 0.05 * k)[0], part=1) for k in range(3)]
+    clip = Clip(rgb=np.stack([r[0] for r in rendered]), depth=np.stack([r[1] for r in rendered]),
+                masks=np.stack([r[2] for r in rendered]), world_from_camera=_camera(), intrinsics=K, suite="test",
+                task="slide", sentence="pull the drawer", camera="front", seed=100, source="ray-cast drawer")
+    write_clip(tmp_path / "slide" / "front" / "seed_00100.h5", clip)
+    rgb, depth, mask = rendered[0]
+    obs = Observation(rgb=rgb, depth=depth, intrinsics=K, world_from_camera=_camera(), camera="front")
+    with pytest.raises(DatasetError, match="holds no part poses"):
+        RetrievalGenerator(RetrievalParams(data=str(tmp_path), appearance="current")).generate(
+            obs, "pull the drawer", PartMask(mask=mask, source="test"))

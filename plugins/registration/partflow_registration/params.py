@@ -124,6 +124,14 @@ class RetrievalParams:
     the current points: :mod:`partflow_registration.scene_goal`) and bend the demo onto the demo's end moved there."""
     min_scene_fit: float = ranged(0.5, lo=0.0, hi=1.0)
     """Fewest fraction of the demo's target cells that must land on current points for the scene goal to be used."""
+    appearance: Literal["demo", "current"] = "demo"
+    """What is splatted in each frame: 'demo' (the default, as Meta-World was measured with): the demo's own part
+    points as its camera recorded them in that frame, moved onto the current part; 'current': the current part's
+    frame-0 points (mask + depth) carried by the demo's recorded part motion (its ``part_poses``, moved by the same
+    alignment and bend), so the video shows this part's own shape moving, not the demo's. The demo's part may differ
+    in size (the tabletop draws a cup's height and radius per seed), and a frame-0 cloud registered against another
+    part's cloud fits a translation about as well as the turn (a cup's 115-degree pour tilt is lost); with 'current'
+    the shapes agree. Needs clips with recorded part poses."""
     hinge_bend: bool = False
     """With a goal, bend a demo whose part turns about one fixed axis (a door) by scaling its rotation angle (the part
     stays on its arc), instead of the straight shift used for other motions."""

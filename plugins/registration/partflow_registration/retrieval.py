@@ -13,7 +13,9 @@ between the two frame-0 centroids, so the demo's part motion T_k becomes A T_k A
 part points as recorded in frame k (mask + depth -> world; they carry the demo's own part motion relative to its
 frame 0) moved by A are splatted into a copy of the current observation with a z-buffer (colour from the demo's RGB),
 replacing rgb and depth where they land (see :class:`~partflow_registration.params.RetrievalParams` ``composite``),
-and the frame's mask is the covered pixels. Frame 0 of the output is the current observation with the given mask.
+and the frame's mask is the covered pixels. With ``appearance = "current"`` the current part's own frame-0 points are
+splatted instead, carried by the demo's recorded part motion (A T_k T_0^-1 A^-1), so a part of another size keeps
+its own shape. Frame 0 of the output is the current observation with the given mask.
 
 A goal (given, or, for a part on the table that the demo carries to something, found by registering the demo's
 target into the current scene: :mod:`partflow_registration.scene_goal`) bends the motion: a demo that turns about one
@@ -390,6 +392,22 @@ class RetrievalGenerator(VideoGenerator):
                                f"is left once {len(left_out)} excluded file(s) are set aside")
         return kept
 
+    @staticmethod
+    def _carried_part(observation: Observation, mask: PartMask, clip: Any,
+                      align: YawAlignment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For ``appearance = "current"``: the demo's part displacements moved by ``align`` (A T_k T_0^-1 A^-1, one
+        4x4 per demo frame), the current part's frame-0 world points and their colours."""
+        if clip.part_poses is None:
+            raise DatasetError(f"retrieval: appearance = 'current' carries the current part by the demo's recorded part "
+                               f"motion, but {clip.path} holds no part poses; record the demos again or set "
+                               f"appearance = 'demo'")
+        poses = np.asarray(clip.part_poses, dtype=np.float64)
+        a = align.matrix
+        motions = a @ poses @ np.linalg.inv(poses[0]) @ np.linalg.inv(a)
+        keep = mask.mask & np.isfinite(observation.depth) & (observation.depth > 0)
+        points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera, mask=keep)
+        return motions, points, observation.rgb[keep]
+
     def _splat_frames(self, observation: Observation, mask: PartMask, clip: Any, picks: list[int],
                       align: YawAlignment,
                       bend: Callable[[np.ndarray, int, int], np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -402,12 +420,17 @@ class RetrievalGenerator(VideoGenerator):
         depth = np.empty((n + 1, h, w), dtype=np.float32)
         masks = np.zeros((n + 1, h, w), dtype=bool)
         rgb[0], depth[0], masks[0] = observation.rgb, observation.depth, mask.mask
+        carried = self._carried_part(observation, mask, clip, align) if p.appearance == "current" else None
         for i, j in enumerate(picks[1:], start=1):
             rgb[i], depth[i] = observation.rgb, observation.depth
-            keep = clip.masks[j] & np.isfinite(clip.depth[j]) & (clip.depth[j] > 0)
-            points = bend(align.apply(depth_to_points(clip.depth[j], clip.intrinsics, clip.world_from_camera,
-                                                      mask=keep)), i, j)
-            colours = clip.rgb[j][keep]  # depth_to_points keeps the same pixels in the same (row-major) order
+            if carried is not None:
+                motion, here, colours = carried[0][j], carried[1], carried[2]
+                points = bend(here @ motion[:3, :3].T + motion[:3, 3], i, j)
+            else:
+                keep = clip.masks[j] & np.isfinite(clip.depth[j]) & (clip.depth[j] > 0)
+                points = bend(align.apply(depth_to_points(clip.depth[j], clip.intrinsics, clip.world_from_camera,
+                                                          mask=keep)), i, j)
+                colours = clip.rgb[j][keep]  # depth_to_points keeps the same pixels in the same (row-major) order
             masks[i] = splat(points, colours, rgb[i], depth[i], observation.intrinsics, observation.world_from_camera,
                              p.composite, p.fill_holes)
         return rgb, depth, masks

@@ -41,7 +41,8 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
         self.model: GoalModel = cached_load(params.checkpoint, params.device, load_goal_model)
         self.retriever = RetrievalGenerator(RetrievalParams(data=params.data, num_frames=params.num_frames or None,
                                                             align=params.align, scene_goal=params.scene_goal,
-                                                            hinge_bend=params.hinge_bend))
+                                                            hinge_bend=params.hinge_bend,
+                                                            appearance=params.appearance))
 
     def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
         if mask.mask.shape != observation.shape:

@@ -100,6 +100,9 @@ class GoalRetrievalGeneratorParams:
     """Without a goal used, find the demo's target again in the scene (the retrieval generator's ``scene_goal``)."""
     hinge_bend: bool = False
     """Bend a hinge demo by its angle about the hinge (the retrieval generator's ``hinge_bend``)."""
+    appearance: Literal["demo", "current"] = "demo"
+    """Splat the demo's part points or the current part's, carried by the demo's motion (the retrieval generator's
+    ``appearance``)."""
 
     def __post_init__(self) -> None:
         check_fields(self)
