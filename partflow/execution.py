@@ -251,7 +251,7 @@ class ExecutionPolicy:
         except UnreachableError as exc:
             raise _Stop(ExecutionOutcome.UNREACHABLE, f"pre-grasp: {exc}") from exc
         closes = plan.grasp.closes
-        self.driver.command_gripper(self.max_width if closes else 0.0)
+        self._open(plan.grasp)
         self._transit(pre, pre_joints)
         self.s.lag_steps = 0
         self._move(flange[0], self.p.approach_step_m, check_stall=True)
@@ -268,6 +268,16 @@ class ExecutionPolicy:
             self._lead(flange, closes)
         self._arrive()
         self._hold(self.p.settle_steps)
+
+    def _open(self, grasp: Any) -> None:
+        """Before the transit: a contact closes the fingers; a grasp opens them into its preshape when the embodiment
+        gave one, else to the widest."""
+        if not grasp.closes:
+            self.driver.command_gripper(0.0)
+        elif grasp.preshape is not None:
+            self.driver.command_preshape(grasp.preshape)
+        else:
+            self.driver.command_gripper(self.max_width)
 
     def _arrive(self) -> None:
         """Hold the last command until the flange is there (at most ``arrive_steps`` steps)."""

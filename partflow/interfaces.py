@@ -182,6 +182,12 @@ class Embodiment(Backend):
         """Poses that realise ``grasp`` with this end effector, best first (default: from :meth:`end_effector`)."""
         return grasp_variants(grasp, self.end_effector())
 
+    def preshape(self, grasp: Grasp) -> np.ndarray | None:
+        """The hand configuration to open into before approaching ``grasp`` (a closing grasp the planner chose), in
+        the order its drivers' :meth:`~partflow.robots.RobotDriver.command_preshape` takes; the planner puts it on
+        :attr:`Grasp.preshape`. None (the default): open to the widest, ``command_gripper(max width)``."""
+        return None
+
     def execution_profile(self) -> ExecutionProfile:
         """How the execution policy moves this robot (step sizes, stall detection); default: the profile's defaults."""
         return ExecutionProfile()

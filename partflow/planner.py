@@ -189,6 +189,7 @@ class Planner:
             with _timed(timings, "ik"):
                 grasp, trajectory, reach = self._best_reachable(candidates, steps, follow, Reach(self.embodiment,
                                                                                                  placement))
+            grasp = self._preshaped(grasp)
             n = reach.reachable_waypoints
             if not reach.complete and reach.pregrasp_joints is not None and n > opts.min_plan_frames:
                 # the arm follows the part part of the way: the plan stops at its last reachable waypoint (the closed
@@ -234,6 +235,19 @@ class Planner:
         grasp, trajectory, result = max(tried, key=lambda t: (t[2].pregrasp_joints is not None,
                                                               t[2].reachable_waypoints))
         return grasp, trajectory, dataclasses.replace(result, candidates_tried=len(tried))
+
+    def _preshaped(self, grasp: Grasp | None) -> Grasp | None:
+        """``grasp`` with the embodiment's preshape for it (closing grasps only; None leaves it without)."""
+        if grasp is None or not grasp.closes or self.embodiment is None:
+            return grasp
+        with running(self.embodiment):
+            shape = self.embodiment.preshape(grasp)
+        if shape is None:
+            return grasp
+        try:
+            return Grasp(grasp.pose, grasp.width, grasp.score, grasp.kind, grasp.source, shape)
+        except InputError as exc:
+            raise PluginError(f"{self.embodiment.label}: preshape() returned a bad hand configuration ({exc})") from exc
 
     # ------------------------------------------------------------------------------------------------------------------
     def _fit_motion(self, points: np.ndarray, valid: np.ndarray, tracks: Tracks, video: RGBDVideo,

@@ -230,6 +230,13 @@ class RobotDriver(ABC):
     def command_gripper(self, width: float) -> None:
         """Open the end effector to ``width`` metres between the fingers; 0 closes it (with its grip force)."""
 
+    def command_preshape(self, configuration: np.ndarray) -> None:
+        """Move the hand into ``configuration`` (a grasp's :attr:`~partflow.types.Grasp.preshape`, from the
+        embodiment's :meth:`~partflow.interfaces.Embodiment.preshape`) for the coming steps; a later
+        :meth:`command_gripper` closes from there. Drivers of embodiments that give preshapes override this."""
+        raise ConfigError(f"{type(self).__name__} takes no hand preshape, but the plan's grasp carries one (its "
+                          "embodiment's preshape() and its driver disagree)")
+
     @abstractmethod
     def joint_state(self) -> np.ndarray:
         """The arm's joint positions."""

@@ -456,3 +456,87 @@ def test_a_profile_takes_the_fields_an_embodiments_params_name_and_the_overrides
     profile = ExecutionProfile.from_params(Params(), stall_steps=3)
     assert profile.close_steps == 7 and profile.stall_steps == 3
     assert profile.approach_step_m == ExecutionProfile().approach_step_m  # unnamed fields keep the defaults
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# preshape: the embodiment's per-grasp hand configuration, carried by the plan's grasp to the driver
+
+
+class _PreshapeDriver(PointDriver):
+    """Records what the policy asked the hand to do, in order."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.hand_log: list[tuple[str, object]] = []
+
+    def command_gripper(self, width: float) -> None:
+        self.hand_log.append(("width", float(width)))
+        super().command_gripper(width)
+
+    def command_preshape(self, configuration: np.ndarray) -> None:
+        self.hand_log.append(("preshape", np.asarray(configuration).tolist()))
+        self.width_command = float(configuration[0])
+
+
+class _PreshapingArm(PointArm):
+    """Opens to the grasp's width plus 1 cm, as a one-joint 'hand configuration'."""
+
+    def preshape(self, grasp: Grasp) -> np.ndarray | None:
+        return np.array([grasp.width + 0.01])
+
+
+def test_the_planner_puts_the_embodiments_preshape_on_the_chosen_grasp() -> None:
+    from partflow.planner import Planner
+
+    scene = _PointScene()
+    scene.reset(0)
+    observation = scene.observe("top")
+    plain = Planner(_PartSegmenter(), _StillVideo(), _StillTracks(), _TwoGrasps(), PointArm()).plan(observation, "t")
+    shaped = Planner(_PartSegmenter(), _StillVideo(), _StillTracks(), _TwoGrasps(), _PreshapingArm()).plan(
+        observation, "t")
+    assert plain.grasp.preshape is None
+    np.testing.assert_allclose(shaped.grasp.preshape, [shaped.grasp.width + 0.01])
+    assert shaped.grasp.to_dict()["preshape"] == pytest.approx([0.04])
+
+
+def test_the_policy_opens_into_the_preshape_then_closes_from_it() -> None:
+    arm, driver = _PreshapingArm(), _PreshapeDriver(START, GRASP_B)
+    trajectory = carried(GRASP_B, (0.1, 0.0, 0.0))
+    driver.part = trajectory[-1][:3, 3]
+    grasp = Grasp(pose(GRASP_B), 0.03, preshape=arm.preshape(Grasp(pose(GRASP_B), 0.03)))
+    result = policy(driver, arm, lambda: driver.is_holding()).execute(
+        make_plan(trajectory, grasp, arm, driver.placement()), budget=2000)
+    assert result.success
+    assert driver.hand_log[:2] == [("preshape", pytest.approx([0.04])), ("width", 0.0)]
+    # without a preshape the hand opens to the model's widest first
+    driver = _PreshapeDriver(START, GRASP_B)
+    driver.part = trajectory[-1][:3, 3]
+    policy(driver, PointArm(), lambda: driver.is_holding()).execute(
+        make_plan(trajectory, Grasp(pose(GRASP_B), 0.03), PointArm(), driver.placement()), budget=2000)
+    assert driver.hand_log[:2] == [("width", 0.08), ("width", 0.0)]
+
+
+def test_a_preshape_the_driver_cannot_take_is_a_named_error() -> None:
+    from partflow.errors import ConfigError
+
+    arm, driver = _PreshapingArm(), PointDriver(START, GRASP_B)
+    grasp = Grasp(pose(GRASP_B), 0.03, preshape=np.array([0.04]))
+    with pytest.raises(ConfigError, match="takes no hand preshape"):
+        policy(driver, arm, lambda: False).execute(make_plan(carried(GRASP_B, (0.1, 0, 0)), grasp, arm,
+                                                             driver.placement()), budget=100)
+
+
+class _BadPreshapeArm(PointArm):
+    def preshape(self, grasp: Grasp) -> np.ndarray | None:
+        return np.array([[np.nan]])
+
+
+def test_a_malformed_preshape_is_the_embodiments_error() -> None:
+    from partflow.errors import PluginError
+    from partflow.planner import Planner
+
+    scene = _PointScene()
+    scene.reset(0)
+    with pytest.raises(PluginError, match="preshape"):
+        Planner(_PartSegmenter(), _StillVideo(), _StillTracks(), _TwoGrasps(), _BadPreshapeArm()).plan(
+            scene.observe("top"), "t")

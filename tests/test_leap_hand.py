@@ -17,7 +17,7 @@ from partflow_panda import model as panda
 from partflow_panda.kinematics import pose_error
 from scipy.spatial.transform import Rotation
 
-from partflow.errors import UnreachableError
+from partflow.errors import InputError, UnreachableError
 from partflow.interfaces import GripperModel
 
 CALIBRATION_TOLERANCE_M = 1e-3
@@ -212,3 +212,24 @@ def test_tabletop_open_drawer_episode_in_sapien() -> None:
         result = run_episode(backends, config, scene, "open-drawer", "front", 0, max_replans=0)
     assert result.success, result.attempts
     assert result.attempts[0]["held"] is True
+
+
+def test_a_preshape_opens_the_pinch_to_the_grasp_and_closing_starts_there(embodiment: LeapHandEmbodiment) -> None:
+    """The embodiment's preshape of a 4 cm grasp is the pinch at 6 cm (clearance 2 cm); the driver ramps the hand
+    from fully open into it, and a close continues from that opening (no jump back to the widest first)."""
+    from partflow.types import Grasp
+
+    shape = embodiment.preshape(Grasp(np.eye(4), 0.04))
+    np.testing.assert_allclose(shape, table().joints(0.06))
+    assert LeapHandEmbodiment(type(embodiment.params)(preshape=False)).preshape(Grasp(np.eye(4), 0.04)) \
+        is None
+    _, driver = _driver(embodiment)
+    driver.command_preshape(shape)
+    for _ in range(40):
+        driver.step()
+    assert driver.pad_gap() == pytest.approx(0.06, abs=CALIBRATION_TOLERANCE_M)
+    driver.command_gripper(0.0)
+    driver.step()
+    assert 0.045 < driver.pad_gap() < 0.061  # one ramp step (1 cm) closer, not back at 10 cm
+    with pytest.raises(InputError, match="16 finite joint positions"):
+        driver.command_preshape(np.zeros(7))

@@ -18,6 +18,7 @@ from partflow.errors import ConfigError
 from partflow.execution import ExecutionProfile
 from partflow.interfaces import Embodiment, GripperModel
 from partflow.robots import Host, Meeting, RobotDriver, RobotSlot, Simulator, Support
+from partflow.types import Grasp
 from partflow_leap_hand import facts
 from partflow_leap_hand.params import LeapHandParams
 
@@ -53,6 +54,16 @@ class LeapHandEmbodiment(Embodiment):
 
     def flange_from_gripper(self) -> np.ndarray:
         return facts.measure().flange_from_gripper.copy()
+
+    def preshape(self, grasp: Grasp) -> np.ndarray | None:
+        """The 16 hand joints (the synergy's order) of the pinch opened to ``grasp.width`` plus
+        ``preshape_clearance_m`` (at most fully open); None when ``preshape`` is off."""
+        if not self.params.preshape:
+            return None
+        from partflow_leap_hand.synergy import table
+
+        pinch = table()
+        return pinch.joints(min(grasp.width + self.params.preshape_clearance_m, pinch.max_width))
 
     def execution_profile(self) -> ExecutionProfile:
         return ExecutionProfile.from_params(self.params)

@@ -43,6 +43,13 @@ class LeapHandParams:
     pad_friction: float = positive(1.0, hi=5.0)
     """Friction coefficient of the hand's collision shapes (the MJCF's 0.2 on boxes and 0.5 on tips lets a pinched
     part slide out under PhysX's averaged friction)."""
+    preshape: bool = True
+    """Give each grasp a preshape (:meth:`LeapHandEmbodiment.preshape`): the pinch opened to the grasp's width plus
+    ``preshape_clearance_m``, not to the widest (10 cm), so the thumb swings less far into what is around the part on
+    the way in and the close is shorter. False: the hand opens fully before every grasp."""
+    preshape_clearance_m: float = nonnegative(0.02, hi=0.2)
+    hand_ramp_rad: float = positive(0.1, hi=3.0)
+    """Toward a preshape, each hand joint target moves at most this far per control step."""
     gripper_ramp_m: float = positive(0.01, hi=1.0)
     """The commanded opening moves at most this far per control step (a step change throws light parts)."""
     min_hold_width_m: float = nonnegative(0.004)

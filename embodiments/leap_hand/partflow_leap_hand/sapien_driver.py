@@ -16,7 +16,7 @@ from partflow_panda import model as panda
 from partflow_panda.joint_target import JointTarget
 from partflow_panda.kinematics import check_joints
 
-from partflow.errors import ConfigError
+from partflow.errors import ConfigError, InputError
 from partflow.robots import RobotDriver, RobotPlacement, RobotSlot, SapienHost
 from partflow_leap_hand.hand_model import PALM, load
 from partflow_leap_hand.kinematics import joint_indices, load_robot
@@ -81,6 +81,9 @@ class LeapHandSapienDriver(RobotDriver):
         self._base_entity = robot.links[0].entity  # stands on its mount: left out of the collision query
         self._arm = JointTarget(embodiment.kinematics, host.control_dt)
         self._width_goal = self._width = self._pinch.max_width
+        self._posture: np.ndarray | None = None
+        """The hand's commanded posture while it follows a preshape (None: the synergy at ``_width``)."""
+        self._posture_goal: np.ndarray | None = None
         self.home()
 
     # verbs ----------------------------------------------------------------------------------------------------------
@@ -98,7 +101,21 @@ class LeapHandSapienDriver(RobotDriver):
         """Open the pinch to ``width``; 0 closes it past touching by ``squeeze_m`` (the grip). The opening is ramped
         toward this goal by :meth:`step`."""
         w = float(np.clip(width, 0.0, self._pinch.max_width))
+        if self._posture is not None:  # from a preshape: the synergy goes on from the opening nearest to it
+            self._width = self._pinch.width_of(self._posture)
+            self._posture = self._posture_goal = None
         self._width_goal = max(-self.params.squeeze_m, self._pinch.min_width) if w <= 0.0 else w
+
+    def command_preshape(self, configuration: np.ndarray) -> None:
+        """Drive the 16 hand joints (the synergy's order) to ``configuration``, each ramped by ``hand_ramp_rad`` per
+        step from where the hand is commanded now; :meth:`command_gripper` then closes from there."""
+        goal = np.asarray(configuration, dtype=np.float64)
+        if goal.shape != (len(self._hand_joints),) or not np.all(np.isfinite(goal)):
+            raise InputError(f"a LEAP hand preshape is {len(self._hand_joints)} finite joint positions, got shape "
+                             f"{goal.shape}")
+        if self._posture is None:
+            self._posture = self._pinch.joints(self._width)
+        self._posture_goal = goal
 
     @property
     def gripper_goal(self) -> float:
@@ -123,10 +140,18 @@ class LeapHandSapienDriver(RobotDriver):
         for joint, target, speed in zip(self._arm_joints, after, velocity, strict=True):
             joint.set_drive_target(float(target))
             joint.set_drive_velocity_target(float(speed))
-        for joint, target in zip(self._hand_joints, self._pinch.joints(self._width), strict=True):
+        for joint, target in zip(self._hand_joints, self._hand_targets(), strict=True):
             joint.set_drive_target(float(target))
         self.robot.set_qf(self.robot.compute_passive_force(gravity=True, coriolis_and_centrifugal=True))
         self.host.step()
+
+    def _hand_targets(self) -> np.ndarray:
+        """This step's hand joint targets: the posture ramped toward a preshape, or the synergy at the opening."""
+        if self._posture is None or self._posture_goal is None:
+            return self._pinch.joints(self._width)
+        ramp = self.params.hand_ramp_rad
+        self._posture = self._posture + np.clip(self._posture_goal - self._posture, -ramp, ramp)
+        return self._posture
 
     def pad_gap(self) -> float:
         """The pads' measured separation along the closing axis (m), from the live link poses."""
@@ -160,6 +185,7 @@ class LeapHandSapienDriver(RobotDriver):
         self.robot.set_qvel(np.zeros(self.robot.dof))
         self._arm.reset(np.asarray(panda.READY))
         self._width_goal = self._width = self._pinch.max_width
+        self._posture = self._posture_goal = None
         for joint, target in zip(self._arm_joints, panda.READY, strict=True):
             joint.set_drive_target(float(target))
             joint.set_drive_velocity_target(0.0)

@@ -72,6 +72,13 @@ class PinchTable:
         """The deepest squeeze in the table (negative: the pads' overlap along the closing axis)."""
         return float(self.gaps[0])
 
+    def width_of(self, posture: np.ndarray, samples: int = 400) -> float:
+        """The opening whose posture lies nearest ``posture`` (16 joints; least squares over the table's range): where
+        the synergy takes over from a hand held in another posture (a preshape)."""
+        widths = np.linspace(self.min_width, self.max_width, samples)
+        postures = np.stack([self.joints(w) for w in widths])
+        return float(widths[int(np.argmin(np.sum((postures - posture) ** 2, axis=1)))])
+
     def as_dict(self, width: float) -> dict[str, float]:
         """:meth:`joints` by joint name."""
         return dict(zip(self.joint_names, self.joints(width).tolist(), strict=True))
