@@ -14,6 +14,12 @@ PREDICTIONS: tuple[str, ...] = ("v", "x0")
 VIEWS: tuple[str, ...] = ("part", "scene")
 TARGETS: tuple[str, ...] = ("change", "frames")
 REFERENCES: tuple[str, ...] = ("none", "retrieval")
+REFERENCE_ALIGNS: tuple[str, ...] = ("translation", "yaw")
+REFERENCE_APPEARANCES: tuple[str, ...] = ("demo", "current")
+RETRIEVAL_DEFAULTS: dict[str, Any] = {"align": "translation", "hinge_bend": False, "scene_goal": False,
+                                      "appearance": "demo"}
+"""The reference's retrieval options of a model that does not set them (every model trained before they existed):
+the retrieval generator's own defaults."""
 
 
 @dataclass
@@ -66,6 +72,17 @@ class ModelConfig:
     is added to the reference's change (the network predicts the correction; its zero-initialised head makes an
     untrained network return the reference exactly, and under doubt the optimum stays near the sharp reference instead
     of an average of the motions the network has seen)."""
+    reference_align: str = RETRIEVAL_DEFAULTS["align"]
+    """How the retrieved reference's demo is moved onto the current part (the retrieval generator's ``align``):
+    'translation' (the default, as every Meta-World model was trained) or 'yaw' (turned about the vertical first: the
+    tabletop, whose layouts turn per seed). With a reference only; inference retrieves with the same options."""
+    reference_hinge_bend: bool = RETRIEVAL_DEFAULTS["hinge_bend"]
+    """With a goal, bend a hinge demo by its angle about the hinge (the retrieval generator's ``hinge_bend``)."""
+    reference_scene_goal: bool = RETRIEVAL_DEFAULTS["scene_goal"]
+    """Without a goal, find a carried part's target again in the scene (the retrieval generator's ``scene_goal``)."""
+    reference_appearance: str = RETRIEVAL_DEFAULTS["appearance"]
+    """Splat the demo's part points ('demo') or the current part's frame-0 points carried by the demo's motion
+    ('current'; the retrieval generator's ``appearance``)."""
     mask_channel: bool = True
     """True: the part mask is a channel beside RGB and depth, in the condition, the reference and the output (the
     generated video carries per-frame part masks). False (the design ablation): the network never sees a mask (those
@@ -122,8 +139,29 @@ class ModelConfig:
             raise ValueError(f"mask_channel must be true or false, got {self.mask_channel!r}")
         if self.reference_residual and self.reference == "none":
             raise ValueError("reference_residual = true needs a reference (reference = 'retrieval')")
+        self._check_retrieval_options()
         if self.train_timesteps < 2:
             raise ValueError(f"train_timesteps must be >= 2, got {self.train_timesteps}")
+
+    def _check_retrieval_options(self) -> None:
+        if self.reference_align not in REFERENCE_ALIGNS:
+            raise ValueError(f"reference_align must be one of {', '.join(REFERENCE_ALIGNS)}, got "
+                             f"{self.reference_align!r}")
+        if self.reference_appearance not in REFERENCE_APPEARANCES:
+            raise ValueError(f"reference_appearance must be one of {', '.join(REFERENCE_APPEARANCES)}, got "
+                             f"{self.reference_appearance!r}")
+        for key in ("reference_hinge_bend", "reference_scene_goal"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"{key} must be true or false, got {getattr(self, key)!r}")
+        changed = [k for k, v in self.retrieval_options().items() if v != RETRIEVAL_DEFAULTS[k]]
+        if changed and self.reference == "none":
+            raise ValueError(f"reference_{changed[0]} configures the retrieved reference, but reference = 'none' "
+                             "(set reference = 'retrieval')")
+
+    def retrieval_options(self) -> dict[str, Any]:
+        """The retrieval generator's options the reference is made with (``RetrievalParams`` keys)."""
+        return {"align": self.reference_align, "hinge_bend": self.reference_hinge_bend,
+                "scene_goal": self.reference_scene_goal, "appearance": self.reference_appearance}
 
     def task_index(self, task: str) -> int:
         """The embedding row of ``task`` (one of ``task_names``)."""
@@ -161,4 +199,3 @@ class ModelConfig:
     @classmethod
     def load(cls, path: str | Path) -> ModelConfig:
         return cls.from_json(Path(path).read_text())
-

@@ -122,7 +122,9 @@ class TrainingData:
     clips: list[ClipInfo]
     crop_sides: CropSides
     sentences: dict[str, str]
-    """task name -> task sentence."""
+    """task name -> task sentence (the first clip's)."""
+    other_sentences: dict[str, list[str]]
+    """task name -> the other sentences its clips were recorded with, sorted (a task worded alike has no entry)."""
     image_sizes: dict[str, dict[str, list[int]]]
     """task name -> camera -> [width, height] of the training frames."""
     skipped: list[str] = field(default_factory=list)
@@ -192,6 +194,7 @@ def load_training_data(data_dir: str | Path, config: ModelConfig, *, sides: Crop
     infos: list[ClipInfo] = []
     masks_by_clip: list[tuple[str, str, np.ndarray]] = []
     sentences: dict[str, str] = {}
+    other_sentences: dict[str, set[str]] = {}
     image_sizes: dict[str, dict[str, list[int]]] = {}
     skipped: list[str] = []
     try:
@@ -201,9 +204,10 @@ def load_training_data(data_dir: str | Path, config: ModelConfig, *, sides: Crop
             if (path.parent.parent.name, path.parent.name) != (clip.task, clip.camera):
                 raise DatasetError(f"{path}: the file says task {clip.task!r}, camera {clip.camera!r} but lies in "
                                    f"{path.parent.parent.name}/{path.parent.name}/")
+            # a task may be worded per seed (the tabletop's pour names a cup or a mug): the first sentence names it,
+            # the others are kept beside it so that a generator asked with any of them finds the task
             if clip.sentence and sentences.setdefault(clip.task, clip.sentence) != clip.sentence:
-                raise DatasetError(f"{path}: task {clip.task!r} has the sentence {clip.sentence!r} here but "
-                                   f"{sentences[clip.task]!r} in other clips")
+                other_sentences.setdefault(clip.task, set()).add(clip.sentence)
             size = [clip.intrinsics.width, clip.intrinsics.height]
             if image_sizes.setdefault(clip.task, {}).setdefault(clip.camera, size) != size:
                 raise DatasetError(f"{path}: frames are {size[0]}x{size[1]}, other {clip.task}/{clip.camera} clips are "
@@ -239,7 +243,7 @@ def load_training_data(data_dir: str | Path, config: ModelConfig, *, sides: Crop
         if config.reference == "retrieval":
             from partflow_videomodel.reference import clip_observation, make_retriever, reference_frames
 
-            retriever = make_retriever(data_dir, config.frames)
+            retriever = make_retriever(data_dir, config.frames, config.retrieval_options())
         conds, futures, task_ids, references = [], [], [], []
         for info in infos:
             path = data_dir / info.path
@@ -270,5 +274,6 @@ def load_training_data(data_dir: str | Path, config: ModelConfig, *, sides: Crop
     return TrainingData(config=config, cond=torch.stack(conds), frames=torch.stack(futures),
                         task=torch.tensor(task_ids, dtype=torch.long), clips=infos, crop_sides=measured,
                         sentences={t: sentences.get(t, "") for t in tasks},
+                        other_sentences={t: sorted(other_sentences[t]) for t in tasks if t in other_sentences},
                         image_sizes={t: image_sizes[t] for t in tasks}, skipped=skipped, data_dir=str(data_dir),
                         margin=float(margin), reference=torch.stack(references) if references else None)

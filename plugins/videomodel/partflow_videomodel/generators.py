@@ -63,11 +63,13 @@ class TrainedModel:
     crop_sides: dict[str, dict[str, int]]
     image_sizes: dict[str, dict[str, list[int]]] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
+    other_sentences: dict[str, list[str]] = field(default_factory=dict)
+    """Task name -> the other sentences its training clips were worded with (``config.json``'s ``other_sentences``)."""
 
     def task_name(self, task: str, scene_task_name: str | None = None) -> str:
         """The model's task name for the sentence (or name) ``task``; ConfigError listing the known ones otherwise."""
         names = list(self.config.task_names)
-        matches = [n for n in names if self.sentences.get(n) == task]
+        matches = [n for n in names if task in (self.sentences.get(n), *self.other_sentences.get(n, ()))]
         if len(matches) == 1:
             return matches[0]
         if len(matches) > 1:
@@ -155,9 +157,32 @@ def _load_trained_model(folder: Path, dev: torch.device) -> TrainedModel:
     sentences = extra.get("tasks") or {}
     if not isinstance(sentences, dict):
         raise CheckpointError(f"{config_path}: tasks must map task name -> sentence")
+    others = extra.get("other_sentences") or {}
+    if not isinstance(others, dict) or not all(isinstance(v, list) for v in others.values()):
+        raise CheckpointError(f"{config_path}: other_sentences must map task name -> a list of sentences")
     return TrainedModel(path=folder, model=model, config=config, device=dev,
                         sentences={str(k): str(v) for k, v in sentences.items()}, crop_sides=sides,
-                        image_sizes=extra.get("image_sizes") or {}, extra=extra)
+                        image_sizes=extra.get("image_sizes") or {}, extra=extra,
+                        other_sentences={str(k): [str(x) for x in v] for k, v in others.items()})
+
+
+def reference_options(trained: TrainedModel, params: RegressionGeneratorParams | None) -> dict[str, Any]:
+    """The retrieval options of a retrieval-conditioned model's reference: the ones it was trained with (its
+    config's ``reference_*``). A generator parameter that names another value is a ConfigError: the network learned
+    to correct references made one way, and one made another way (a demo not turned onto a turned layout) is not what
+    it refines."""
+    options = trained.config.retrieval_options()
+    if params is None:
+        return options
+    asked = {"align": params.reference_align or None, "hinge_bend": params.reference_hinge_bend,
+             "scene_goal": params.reference_scene_goal, "appearance": params.reference_appearance or None}
+    wrong = [f"reference_{k} = {v!r} here, {options[k]!r} in training" for k, v in asked.items()
+             if v is not None and v != options[k]]
+    if wrong:
+        raise ConfigError(f"the video model {trained.path} was trained on references retrieved otherwise "
+                          f"({'; '.join(wrong)}); leave those parameters unset to take the model's, or train a model "
+                          f"with them (model.reference_* in the training config)")
+    return options
 
 
 class LearnedVideoGenerator(VideoGenerator):
@@ -200,7 +225,8 @@ class LearnedVideoGenerator(VideoGenerator):
                                   f"demonstrations folder {folder or '(none recorded)'!r} is missing; record it "
                                   f"(`partflow record --suite metaworld --seeds 100-104 --out {folder or 'DIR'}`) or set "
                                   "video_generator.reference_data")
-            self._retriever = make_retriever(folder, config.frames * self._time_factor)
+            self._retriever = make_retriever(folder, config.frames * self._time_factor,
+                                             reference_options(self.trained, regression))
         self._goal_model = None
         if regression is not None and regression.reference_goal:
             if config.reference != "retrieval":
@@ -259,20 +285,12 @@ class LearnedVideoGenerator(VideoGenerator):
         if self._retriever is not None:
             from partflow_videomodel.reference import encode_reference, retrieve_reference
 
-            goal = None
-            if self._goal_model is not None:
-                try:
-                    goal = self._goal_model.predict(observation.rgb, depth0, mask.mask, name, observation.intrinsics,
-                                                    observation.world_from_camera).point
-                except ValueError as exc:
-                    if isinstance(exc, PartflowError):
-                        raise
-                    raise InputError(f"the reference's goal cannot be placed in 3D: {exc}") from exc
+            goal, goal_info = self._reference_goal(observation, depth0, mask.mask, name)
             reference_video = retrieve_reference(self._retriever, observation, name, mask.mask, config,
                                                  factor=self._time_factor, goal=goal)
             reference = encode_reference(reference_video, mask.mask, side, config,
                                          every=self._time_factor)[None].to(trained.device)
-            info["reference"] = dict(reference_video.info)
+            info["reference"] = {**reference_video.info, **goal_info}
         with torch.inference_mode():
             out = self._sample(cond, task_row, reference)[0].float().cpu()      # (5, T, S, S)
         box = example.box
@@ -298,6 +316,24 @@ class LearnedVideoGenerator(VideoGenerator):
                          depth=np.concatenate([depth0[None], future_depth.astype(np.float32)]),
                          intrinsics=observation.intrinsics, world_from_camera=observation.world_from_camera,
                          masks=masks, source=self._source(info), oracle=False, info=info)
+
+    def _reference_goal(self, observation: Observation, depth0: np.ndarray, mask: np.ndarray,
+                        name: str) -> tuple[np.ndarray | None, dict[str, Any]]:
+        """Where ``reference_goal``'s model puts the part (None without one, or when its heatmap is more spread out
+        than ``reference_max_spread_px``), and what it predicted, for the video's info."""
+        if self._goal_model is None:
+            return None, {}
+        try:
+            goal = self._goal_model.predict(observation.rgb, depth0, mask, name, observation.intrinsics,
+                                            observation.world_from_camera)
+        except ValueError as exc:
+            if isinstance(exc, PartflowError):
+                raise
+            raise InputError(f"the reference's goal cannot be placed in 3D: {exc}") from exc
+        limit = self.params.reference_max_spread_px
+        used = limit is None or goal.spread_px <= limit
+        return (goal.point if used else None), {"goal_point": goal.point.tolist(), "goal_spread_px": goal.spread_px,
+                                                 "goal_used": used}
 
     def _source(self, info: dict[str, Any]) -> str:
         if self._retriever is None:

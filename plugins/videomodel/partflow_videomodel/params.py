@@ -40,6 +40,23 @@ class RegressionGeneratorParams:
     """For a retrieval-conditioned model: a goal-model folder (``partflow train-goal``); when set, the retrieved
     reference is bent to end where that model puts the part (as ``goal-retrieval`` renders it) before the network
     refines it. Empty: the plain retrieved demo."""
+    reference_max_spread_px: float | None = nonnegative(None)
+    """With ``reference_goal``: bend the reference onto the goal only when the goal heatmap's spread (full-resolution
+    pixels) is at most this, as ``goal-retrieval``'s ``max_spread_px`` (None, the default: always bend)."""
+    reference_align: str = ""
+    """For a retrieval-conditioned model: how its reference's demo is moved onto the part ('yaw' or 'translation',
+    the retrieval generator's ``align``). Empty takes the model's (``reference_align`` in its ``config.json``, what it
+    was trained with); any other value must equal it (a ConfigError otherwise: the network refines the reference it
+    was trained on)."""
+    reference_hinge_bend: bool | None = None
+    """For a retrieval-conditioned model: bend a hinge reference about its hinge (``hinge_bend``); unset takes the
+    model's, a set value must equal it."""
+    reference_scene_goal: bool | None = None
+    """For a retrieval-conditioned model: find a carried part's target again in the scene (``scene_goal``); unset
+    takes the model's, a set value must equal it."""
+    reference_appearance: str = ""
+    """For a retrieval-conditioned model: 'demo' or 'current' part points splatted (``appearance``); empty takes the
+    model's, a set value must equal it."""
     residual_resolution: str = "crop"
     """For a residual retrieval-conditioned model (``reference_residual = true``): ``"crop"`` rebuilds the future from
     the 64-pixel crop like any other model and pastes it back; ``"full"`` adds the network's correction, upsampled, to
@@ -53,6 +70,15 @@ class RegressionGeneratorParams:
             raise ValueError(f"reference_data must be a folder path (a string), got {self.reference_data!r}")
         if not isinstance(self.reference_goal, str):
             raise ValueError(f"reference_goal must be a goal-model folder path (a string), got {self.reference_goal!r}")
+        if self.reference_align not in ("", "yaw", "translation"):
+            raise ValueError(f"reference_align must be 'yaw', 'translation' or empty (the model's), got "
+                             f"{self.reference_align!r}")
+        if self.reference_appearance not in ("", "demo", "current"):
+            raise ValueError(f"reference_appearance must be 'demo', 'current' or empty (the model's), got "
+                             f"{self.reference_appearance!r}")
+        for key in ("reference_hinge_bend", "reference_scene_goal"):
+            if getattr(self, key) is not None and not isinstance(getattr(self, key), bool):
+                raise ValueError(f"{key} must be true or false (or unset: the model's), got {getattr(self, key)!r}")
         if self.residual_resolution not in ("full", "crop"):
             raise ValueError(f"residual_resolution must be 'full' or 'crop', got {self.residual_resolution!r}")
 

@@ -14,7 +14,7 @@ at inference, where the evaluation seeds are never among the recorded ones.
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -45,15 +45,17 @@ SATURATION_TOLERANCE = 1e-3
 pixel into the channel's range before it counts as a new surface there."""
 
 
-def make_retriever(data_dir: str | Path, frames: int) -> Any:
-    """A ``retrieval`` generator on the demonstrations in ``data_dir`` that returns ``frames`` future frames."""
+def make_retriever(data_dir: str | Path, frames: int, options: Mapping[str, Any] | None = None) -> Any:
+    """A ``retrieval`` generator on the demonstrations in ``data_dir`` that returns ``frames`` future frames, made with
+    the retrieval ``options`` (``RetrievalParams`` keys: a model's :meth:`ModelConfig.retrieval_options`, so training
+    and inference build the same reference; default: the retrieval generator's defaults)."""
     try:
         from partflow_registration.params import RetrievalParams
         from partflow_registration.retrieval import RetrievalGenerator
     except ImportError as exc:  # the plugin is optional for every other model
         raise ConfigError("a video model with reference = 'retrieval' needs the partflow-registration plugin "
                           f"(pip install -e plugins/registration): {exc}") from exc
-    return RetrievalGenerator(RetrievalParams(data=str(data_dir), num_frames=int(frames)))
+    return RetrievalGenerator(RetrievalParams(data=str(data_dir), num_frames=int(frames), **dict(options or {})))
 
 
 def retrieve_reference(retriever: Any, observation: Observation, task: str, mask: np.ndarray, config: ModelConfig,

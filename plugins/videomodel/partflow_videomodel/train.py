@@ -65,6 +65,8 @@ TRAIN_LOG = "train_log.json"
 LOSS_PLOT = "loss.png"
 CHECKPOINT_FORMAT = "partflow-videomodel-train"
 CHECKPOINT_VERSION = 2  # 1 was a torch.save pickle, no longer read
+TASK_EMBEDDING = "task_embed."
+"""Prefix of the task embedding's weights (:class:`~partflow_videomodel.unet.UNet`), the ones tied to the task list."""
 
 
 @dataclass
@@ -209,7 +211,9 @@ def warm_start(model: torch.nn.Module, config: ModelConfig, folder: str | Path) 
     """Load the trained model in ``folder`` (``model.safetensors`` + ``config.json``) into ``model`` as its starting
     weights; returns what was loaded, for the training log.
 
-    The architecture (size, frames, channels, task names) must match. A regression model may start a diffusion model:
+    The architecture (size, frames, channels) must match. A model of other tasks (another suite's) gives every weight
+    but the task embedding, which starts fresh (its rows name other tasks); ``init_tasks`` in the result names them.
+    A regression model may start a diffusion model:
     the diffusion network's extra timestep MLP starts with a zero output layer, and the stem's weights on the noisy
     input ``x_t`` (which a regression network always sees as zeros, so never learned) start at zero, so that at step 0
     the diffusion network returns the regression's prediction at every timestep — with ``prediction = "x0"`` exactly
@@ -225,16 +229,19 @@ def warm_start(model: torch.nn.Module, config: ModelConfig, folder: str | Path) 
 
     folder = Path(folder)
     source_config, _ = read_config(folder)
-    keys = ("size", "frames", "channels", "num_tasks", "task_names")
+    keys = ("size", "frames", "channels")
     mismatch = [f"{k}: {getattr(source_config, k)!r} there, {getattr(config, k)!r} here" for k in keys
                 if getattr(source_config, k) != getattr(config, k)]
     if mismatch:
-        raise CheckpointError(f"{folder}: init_from needs a model of the same architecture and tasks "
+        raise CheckpointError(f"{folder}: init_from needs a model of the same architecture "
                               f"({'; '.join(mismatch)})")
     try:
         state = load_file(str(folder / WEIGHTS_FILE))
     except (OSError, RuntimeError, ValueError) as exc:
         raise CheckpointError(f"{folder / WEIGHTS_FILE}: cannot read the weights to start from ({exc})") from exc
+    other_tasks = (source_config.num_tasks, source_config.task_names) != (config.num_tasks, config.task_names)
+    if other_tasks:  # another suite's tasks: every weight but the task embedding carries over, that one starts fresh
+        state = {k: v for k, v in state.items() if not k.startswith(TASK_EMBEDDING)}
     own = model.state_dict()
     shared = {k: v for k, v in state.items() if k in own}
     check_state_dict(f"{folder / WEIGHTS_FILE} (init_from)", {k: own[k] for k in shared}, shared)
@@ -255,7 +262,8 @@ def warm_start(model: torch.nn.Module, config: ModelConfig, folder: str | Path) 
             model.head.bias.zero_()
     source_training = read_config(folder)[1].get("training") or {}
     return {"init_from": str(folder), "init_objective": source_config.objective, "loaded": len(shared),
-            "fresh": fresh, "init_training": source_training}
+            "fresh": fresh, "init_training": source_training,
+            **({"init_tasks": list(source_config.task_names)} if other_tasks else {})}
 
 
 def _plot_loss(history: list[float], path: Path, title: str) -> None:
@@ -411,6 +419,8 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
     extra = {"format": "partflow-videomodel", "tasks": data.sentences, "crop_sides": data.crop_sides,
              "crop_margin": data.margin, "crop_border": CROP_BORDER, "image_sizes": data.image_sizes,
              "data": data.summary(), "training": training}
+    if data.other_sentences:
+        extra["other_sentences"] = data.other_sentences
     save_checkpoint(out_dir, ema_model, config, extra=extra)
     _plot_loss(history, out_dir / LOSS_PLOT, f"{config.objective}: {len(data)} clips, {step} steps, batch {batch_size}")
     log = {**training, "model": config.to_dict(), "data_dir": str(data_dir), "clips": len(data), "loss": history,
