@@ -54,11 +54,13 @@ def _box_pose(yaw: float, centre: np.ndarray) -> np.ndarray:
     return out
 
 
-def _render(boxes: list[tuple[np.ndarray, np.ndarray]], part: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """RGB, depth and the mask of box ``part`` for (world pose, half size) boxes; the background is far away."""
+def _render(boxes: list[tuple[np.ndarray, np.ndarray]], part: int,
+            world_from_camera: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RGB, depth and the mask of box ``part`` for (world pose, half size) boxes, seen by ``world_from_camera``
+    (default :func:`_camera`); the background is far away."""
     v, u = np.mgrid[0:K.height, 0:K.width].astype(np.float64)
     rays = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], axis=-1)
-    camera_from_world = np.linalg.inv(_camera())
+    camera_from_world = np.linalg.inv(_camera() if world_from_camera is None else world_from_camera)
     zs = np.stack([_hit_box(camera_from_world @ pose, half, rays) for pose, half in boxes])
     nearest = np.argmin(zs, axis=0)
     depth = np.min(zs, axis=0)
@@ -308,3 +310,95 @@ def test_appearance_current_needs_recorded_part_poses(tmp_path):
     with pytest.raises(DatasetError, match="holds no part poses"):
         RetrievalGenerator(RetrievalParams(data=str(tmp_path), appearance="current")).generate(
             obs, "pull the drawer", PartMask(mask=mask, source="test"))
+
+
+def _door_front(width: float, handle_y: float = -0.08) -> tuple[np.ndarray, np.ndarray]:
+    """Depth and handle mask of a door panel facing the camera, its left edge (-y side) 5 cm past the handle and its
+    hinge edge (+y) ``width`` from that one; the room behind is far away."""
+    left = handle_y - 0.05
+    panel = (_box_pose(0.0, np.array([0.62, left + width / 2, 0.55])), np.array([0.01, width / 2, 0.12]))
+    handle = (_box_pose(0.0, np.array([0.62 - 0.03, handle_y, 0.55])), np.array([0.012, 0.01, 0.05]))
+    _, depth, mask = _render([panel, handle], part=1)
+    return depth, mask
+
+
+@pytest.mark.parametrize("width", [0.22, 0.26])
+def test_the_handle_to_hinge_edge_distance_is_measured_along_the_door(width):
+    from partflow_registration.hinge_edge import edge_distance
+
+    depth, mask = _door_front(width)
+    normal = np.array([-1.0, 0.0, 0.0])
+    handle = np.array([0.59, -0.08, 0.55])
+    toward_hinge = edge_distance(depth, mask, K, _camera(), normal, handle + [0.0, 1.0, 0.0])
+    toward_left = edge_distance(depth, mask, K, _camera(), normal, handle - [0.0, 1.0, 0.0])
+    assert toward_hinge == pytest.approx(width - 0.05, abs=0.006)
+    assert toward_left == pytest.approx(0.05, abs=0.006)
+
+
+def test_a_demos_hinge_moves_across_a_wider_door_by_the_width_difference():
+    from partflow_registration.align import Hinge
+    from partflow_registration.hinge_edge import scene_hinge
+
+    hinge = Hinge(np.array([0.0, 0.0, 1.0]), np.array([0.63, 0.09, 0.0]), np.linspace(0.0, 1.2, 5))
+    normal, here = np.array([-1.0, 0.0, 0.0]), np.array([0.59, -0.08, 0.55])
+    moved, shift = scene_hinge(hinge, 0.17, 0.21, normal, here)
+    assert shift == pytest.approx(0.04)
+    np.testing.assert_allclose(moved.point, [0.63, 0.13, 0.0], atol=1e-12)   # away from the handle, along the door
+    np.testing.assert_allclose(moved.angles, hinge.angles)
+    for demo_edge, here_edge in ((None, 0.2), (0.17, None), (0.05, 0.30)):      # unknown, or a mismeasured edge
+        same, none = scene_hinge(hinge, demo_edge, here_edge, normal, here)
+        assert none == 0.0 and same is hinge
+
+
+def test_hinge_from_scene_needs_the_current_parts_appearance():
+    with pytest.raises(ValueError, match="needs appearance = 'current'"):
+        RetrievalParams(data="d", hinge_from_scene=True)
+    assert RetrievalParams(data="d", hinge_from_scene=True, appearance="current").hinge_from_scene
+
+
+def test_hinge_turns_are_the_recorded_door_motion():
+    from partflow_registration.align import hinge_turns
+
+    poses = _door(np.linspace(0.0, 70.0, 6))
+    hinge = hinge_of(poses)
+    np.testing.assert_allclose(hinge_turns(hinge), poses @ np.linalg.inv(poses[0]), atol=1e-9)
+
+
+def _ring_scene(centre_xy, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Depth and block mask: a block on a plate and a ring of 10 wall boxes (a bowl) of ``radius`` around
+    ``centre_xy``."""
+    plate = (_box_pose(0.0, np.array([0.7, 0.0, 0.14])), np.array([0.4, 0.4, 0.01]))  # seen from 40 cm above
+    block = (_box_pose(0.3, np.array([0.62, 0.12, 0.17])), np.array([0.02, 0.02, 0.02]))
+    walls = []
+    for a in np.linspace(0.0, 2 * np.pi, 10, endpoint=False):
+        at = np.array([centre_xy[0] + radius * np.cos(a), centre_xy[1] + radius * np.sin(a), 0.17])
+        walls.append((_box_pose(a, at), np.array([0.004, radius * np.tan(np.pi / 10), 0.02])))
+    _, depth, mask = _render([plate, block, *walls], part=1, world_from_camera=_down_camera())
+    return depth, mask
+
+
+def _down_camera() -> np.ndarray:
+    """:func:`_camera` pitched 40 degrees down, looking at the plate from 40 cm above its far side."""
+    pitch = np.radians(40.0)
+    down = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(pitch), -np.sin(pitch)], [0.0, np.sin(pitch), np.cos(pitch)]])
+    wfc = _camera()
+    wfc[:3, :3] = wfc[:3, :3] @ down.T
+    wfc[:3, 3] = [0.28, 0.0, 0.55]
+    return wfc
+
+
+def test_the_refined_scene_goal_centres_a_bowl_of_another_size():
+    from partflow_registration.scene_goal import SceneView, scene_goal, support_height
+
+    def view(depth, mask):
+        return SceneView(depth, mask, K, _down_camera(), support_height(depth, mask, K, _down_camera()))
+
+    demo = view(*_ring_scene((0.70, -0.08), 0.05))
+    here = view(*_ring_scene((0.74, -0.02), 0.075))          # a wider bowl, elsewhere
+    demo_end = np.array([0.70, -0.08, 0.17])                 # the demo's block ended in its bowl's centre
+    errors = {}
+    for refine in (False, True):
+        goal, fit = scene_goal(demo, demo_end, here, refine)
+        assert fit > 0.3
+        errors[refine] = float(np.linalg.norm(goal[:2] - [0.74, -0.02]))
+    assert errors[True] < 0.01 and errors[True] < errors[False], errors

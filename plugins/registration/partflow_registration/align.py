@@ -187,6 +187,16 @@ def _rodrigues(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
 
 
+def hinge_turns(hinge: Hinge) -> np.ndarray:
+    """(N, 4, 4) world displacements turning about ``hinge`` by each of its frames' angles."""
+    out = np.tile(np.eye(4), (len(hinge.angles), 1, 1))
+    for k, angle in enumerate(hinge.angles):
+        r = _rodrigues(hinge.axis, float(angle))
+        out[k, :3, :3] = r
+        out[k, :3, 3] = hinge.point - r @ hinge.point
+    return out
+
+
 def moved_hinge(hinge: Hinge, alignment: YawAlignment) -> Hinge:
     """``hinge`` carried by ``alignment`` (its axis turned, its point moved)."""
     return Hinge(rot_z(alignment.yaw) @ hinge.axis, alignment.apply(hinge.point[None])[0], hinge.angles)

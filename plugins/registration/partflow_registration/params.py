@@ -122,6 +122,9 @@ class RetrievalParams:
     """Without a goal, for a part that stands on a horizontal surface and that the demo carries away: find the demo's
     target again in the current scene (its frame-0 points around the part's final position, shifted horizontally onto
     the current points: :mod:`partflow_registration.scene_goal`) and bend the demo onto the demo's end moved there."""
+    scene_goal_refine: bool = False
+    """Refine the scene goal's grid shift by the move of the target's centroid (a bowl of another radius overlaps
+    the demo's over a range of shifts: :func:`partflow_registration.scene_goal.scene_goal`)."""
     min_scene_fit: float = ranged(0.5, lo=0.0, hi=1.0)
     """Fewest fraction of the demo's target cells that must land on current points for the scene goal to be used."""
     appearance: Literal["demo", "current"] = "demo"
@@ -132,12 +135,20 @@ class RetrievalParams:
     in size (the tabletop draws a cup's height and radius per seed), and a frame-0 cloud registered against another
     part's cloud fits a translation about as well as the turn (a cup's 115-degree pour tilt is lost); with 'current'
     the shapes agree. Needs clips with recorded part poses."""
+    hinge_from_scene: bool = False
+    """For a demo whose part turns about one fixed axis (a door), with ``appearance = "current"``: move that axis
+    across the current door by the difference of the two doors' handle-to-edge distances (measured along the plane
+    behind each handle: :mod:`partflow_registration.hinge_edge`), so a wider door swings its handle on its own, wider
+    arc; the part then turns about that axis by the demo's angles."""
     hinge_bend: bool = False
     """With a goal, bend a demo whose part turns about one fixed axis (a door) by scaling its rotation angle (the part
     stays on its arc), instead of the straight shift used for other motions."""
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.hinge_from_scene and self.appearance != "current":
+            raise ValueError("hinge_from_scene turns the current part about the door's own hinge, so it needs "
+                             "appearance = 'current' (the demo's part points keep the demo's radius)")
         if not isinstance(self.data, str) or not self.data.strip():
             raise ValueError("data must name a dataset folder recorded by `partflow record` "
                              "(e.g. --set video_generator.data=data/demos)")

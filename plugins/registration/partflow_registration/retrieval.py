@@ -42,10 +42,12 @@ from partflow.geometry.camera import depth_to_points, project
 from partflow.interfaces import VideoGenerator
 from partflow.types import CameraIntrinsics, Observation, PartMask, RGBDVideo
 from partflow_registration.align import (
+    Hinge,
     YawAlignment,
     hinge_bend,
     hinge_of,
     hinge_scale,
+    hinge_turns,
     is_horizontal,
     moved_hinge,
     normal_yaw,
@@ -54,6 +56,7 @@ from partflow_registration.align import (
     travel_yaw,
     wrap,
 )
+from partflow_registration.hinge_edge import edge_distance, scene_hinge
 from partflow_registration.params import RetrievalParams
 from partflow_registration.scene_goal import SceneView, scene_goal, support_height
 
@@ -268,8 +271,8 @@ class RetrievalGenerator(VideoGenerator):
         return candidates[best], dists[best]
 
     @staticmethod
-    def _scene_goal(clip: Any, observation: Observation, mask: np.ndarray,
-                    min_fit: float) -> tuple[np.ndarray | None, float]:
+    def _scene_goal(clip: Any, observation: Observation, mask: np.ndarray, min_fit: float,
+                    refine: bool = False) -> tuple[np.ndarray | None, float]:
         """The demo's final part position carried onto its target found again in the current scene, or None when
         the demo's part ends near where it started (it is not carried to anything) or the target fits worse than
         ``min_fit``; and the fit."""
@@ -280,7 +283,7 @@ class RetrievalGenerator(VideoGenerator):
                          support_height(clip.depth[0], clip.masks[0], clip.intrinsics, clip.world_from_camera))
         here = SceneView(observation.depth, mask, observation.intrinsics, observation.world_from_camera,
                          support_height(observation.depth, mask, observation.intrinsics, observation.world_from_camera))
-        goal, fit = scene_goal(demo, ends[1], here)
+        goal, fit = scene_goal(demo, ends[1], here, refine)
         return (goal if fit >= min_fit else None), fit
 
     def _alignment(self, entry: _Entry, clip: Any, here: np.ndarray, normal: np.ndarray | None,
@@ -340,26 +343,30 @@ class RetrievalGenerator(VideoGenerator):
         align, yaw_from = self._alignment(best, clip, here, normal, goal)
         scene_fit = None
         if goal is None and p.scene_goal and is_horizontal(normal):
-            goal, scene_fit = self._scene_goal(clip, observation, mask.mask, p.min_scene_fit)
+            goal, scene_fit = self._scene_goal(clip, observation, mask.mask, p.min_scene_fit, p.scene_goal_refine)
 
         demo_n = clip.num_frames - 1
         n = demo_n if p.num_frames is None else p.num_frames
         picks = [int(round(i * demo_n / n)) for i in range(n + 1)]
         shifts = np.zeros((n + 1, 3))
-        hinge, scale = None, 1.0
-        if goal is not None:
-            if p.hinge_bend and clip.part_poses is not None:
-                hinge = hinge_of(clip.part_poses)
-            if hinge is not None:
-                hinge = moved_hinge(hinge, align)
+        hinge, scale, hinge_shift = None, 1.0, None
+        if clip.part_poses is not None and ((goal is not None and p.hinge_bend) or p.hinge_from_scene):
+            hinge = hinge_of(clip.part_poses)
+        if hinge is not None:
+            demo_hinge, hinge = hinge, moved_hinge(hinge, align)
+            if p.hinge_from_scene and normal is not None:
+                hinge, hinge_shift = self._hinge_in_scene(demo_hinge, hinge, clip, observation, mask.mask, normal,
+                                                          here)
+            if goal is not None and p.hinge_bend:
                 scale = hinge_scale(hinge, here, goal)
-            else:
-                shifts += self._goal_correction(align.apply(clip_centroids(clip, picks)), clip, goal)
+        if goal is not None and not (hinge is not None and p.hinge_bend):
+            shifts += self._goal_correction(align.apply(clip_centroids(clip, picks)), clip, goal)
 
         def bend(points: np.ndarray, i: int, j: int) -> np.ndarray:
             return (hinge_bend(points, hinge, j, scale) if hinge is not None else points) + shifts[i]
 
-        rgb, depth, masks = self._splat_frames(observation, mask, clip, picks, align, bend)
+        rgb, depth, masks = self._splat_frames(observation, mask, clip, picks, align, bend,
+                                               hinge if p.hinge_from_scene else None)
         try:
             rel = best.path.relative_to(root).as_posix()
         except ValueError:
@@ -375,6 +382,8 @@ class RetrievalGenerator(VideoGenerator):
             info["goal_correction"] = shifts[-1].tolist()
             if hinge is not None:
                 info["hinge_scale"] = scale
+        if hinge_shift is not None:
+            info["hinge_shift_m"] = hinge_shift
         return RGBDVideo(rgb=rgb, depth=depth, intrinsics=observation.intrinsics,
                          world_from_camera=observation.world_from_camera, masks=masks, source=f"retrieval (demo {rel})",
                          oracle=False, info=info)
@@ -393,24 +402,37 @@ class RetrievalGenerator(VideoGenerator):
         return kept
 
     @staticmethod
-    def _carried_part(observation: Observation, mask: PartMask, clip: Any,
-                      align: YawAlignment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _hinge_in_scene(demo_hinge: Hinge, hinge: Hinge, clip: Any, observation: Observation, mask: np.ndarray,
+                        normal: np.ndarray, here: np.ndarray) -> tuple[Hinge, float]:
+        """``hinge`` (the demo's ``demo_hinge`` moved onto the current part) shifted across the current door by the
+        difference of the handle-to-edge distances of the two doors (:mod:`partflow_registration.hinge_edge`)."""
+        demo_normal = support_normal(clip.depth[0], clip.masks[0], clip.intrinsics, clip.world_from_camera)
+        demo_edge = None if demo_normal is None else edge_distance(
+            clip.depth[0], clip.masks[0], clip.intrinsics, clip.world_from_camera, demo_normal, demo_hinge.point)
+        here_edge = edge_distance(observation.depth, mask, observation.intrinsics, observation.world_from_camera,
+                                  normal, hinge.point)
+        return scene_hinge(hinge, demo_edge, here_edge, normal, here)
+
+    @staticmethod
+    def _carried_part(observation: Observation, mask: PartMask, clip: Any, align: YawAlignment,
+                      hinge: Hinge | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For ``appearance = "current"``: the demo's part displacements moved by ``align`` (A T_k T_0^-1 A^-1, one
-        4x4 per demo frame), the current part's frame-0 world points and their colours."""
+        4x4 per demo frame), or with ``hinge`` the turns about it by the demo's angles; the current part's frame-0
+        world points and their colours."""
         if clip.part_poses is None:
             raise DatasetError(f"retrieval: appearance = 'current' carries the current part by the demo's recorded part "
                                f"motion, but {clip.path} holds no part poses; record the demos again or set "
                                f"appearance = 'demo'")
         poses = np.asarray(clip.part_poses, dtype=np.float64)
         a = align.matrix
-        motions = a @ poses @ np.linalg.inv(poses[0]) @ np.linalg.inv(a)
+        motions = a @ poses @ np.linalg.inv(poses[0]) @ np.linalg.inv(a) if hinge is None else hinge_turns(hinge)
         keep = mask.mask & np.isfinite(observation.depth) & (observation.depth > 0)
         points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera, mask=keep)
         return motions, points, observation.rgb[keep]
 
     def _splat_frames(self, observation: Observation, mask: PartMask, clip: Any, picks: list[int],
-                      align: YawAlignment,
-                      bend: Callable[[np.ndarray, int, int], np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      align: YawAlignment, bend: Callable[[np.ndarray, int, int], np.ndarray],
+                      hinge: Hinge | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The video: frame 0 is the observation; frame i splats the demo's part of its frame ``picks[i]`` (moved by
         ``align``, then by ``bend(points, i, picks[i])``) into the observation."""
         p: RetrievalParams = self.params
@@ -420,7 +442,7 @@ class RetrievalGenerator(VideoGenerator):
         depth = np.empty((n + 1, h, w), dtype=np.float32)
         masks = np.zeros((n + 1, h, w), dtype=bool)
         rgb[0], depth[0], masks[0] = observation.rgb, observation.depth, mask.mask
-        carried = self._carried_part(observation, mask, clip, align) if p.appearance == "current" else None
+        carried = self._carried_part(observation, mask, clip, align, hinge) if p.appearance == "current" else None
         for i, j in enumerate(picks[1:], start=1):
             rgb[i], depth[i] = observation.rgb, observation.depth
             if carried is not None:

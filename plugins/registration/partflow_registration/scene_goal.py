@@ -26,6 +26,8 @@ VOXEL = 0.01
 """Grid cell (m) of the occupancy search."""
 SEARCH = 0.40
 """Largest horizontal shift (m) searched, each way."""
+REFINE_ROUNDS = 10
+"""Most rounds of the centroid refinement of the grid's shift (it stops once a round moves it less than 1 mm)."""
 
 
 @dataclass(frozen=True)
@@ -58,10 +60,11 @@ def _voxels(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return np.floor((points - origin) / VOXEL).astype(np.int64)
 
 
-def scene_goal(demo: SceneView, demo_end: np.ndarray, here: SceneView) -> tuple[np.ndarray, float]:
+def scene_goal(demo: SceneView, demo_end: np.ndarray, here: SceneView, refine: bool = False) -> tuple[np.ndarray, float]:
     """The demo's final part position ``demo_end`` carried into the current scene ``here`` by the horizontal shift
     that best lays the demo's target (its points within :data:`TARGET_RADIUS` of ``demo_end``) onto the current
-    points, and the fraction of target points that land on one (0 when the demo shows no target)."""
+    points, and the fraction of target points that land on one (0 when the demo shows no target). With ``refine``
+    the grid's shift is refined to the move of the target's centroid (:func:`_centroid_shift`)."""
     target = demo.points_above()
     target = target[np.linalg.norm(target[:, :2] - demo_end[:2], axis=1) < TARGET_RADIUS]
     scene = here.points_above()
@@ -86,4 +89,23 @@ def scene_goal(demo: SceneView, demo_end: np.ndarray, here: SceneView) -> tuple[
     hits = (occupied[idx[..., 0], idx[..., 1], idx[..., 2]] & inside).mean(axis=1)  # fraction of target cells
     best = int(np.argmax(hits))
     shift = shifts[best, :2] * VOXEL
+    if refine:
+        shift = _centroid_shift(target, scene, demo_end, shift)
     return demo_end + np.array([shift[0], shift[1], 0.0]), float(hits[best])
+
+
+def _centroid_shift(target: np.ndarray, scene: np.ndarray, demo_end: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """The grid's ``shift`` refined to the move of the target's centroid: the current points within
+    :data:`TARGET_RADIUS` of the shifted demo end, less the demo's target points' centroid. Two rings of different
+    radii (a bowl of another size) overlap about as well over a range of shifts, one wall on another; their
+    centroids, seen from the same camera, still stand over their centres. The grid's shift is kept when the
+    refinement moves it by more than a tenth of a metre (something else stood near the target)."""
+    refined = shift
+    for _ in range(REFINE_ROUNDS):  # the window follows the centroid (a mean shift), so a wider ring is taken whole
+        near = scene[np.linalg.norm(scene[:, :2] - (demo_end[:2] + refined), axis=1) < TARGET_RADIUS]
+        if len(near) < 20:
+            return shift
+        moved, refined = refined, near[:, :2].mean(axis=0) - target[:, :2].mean(axis=0)
+        if np.linalg.norm(refined - moved) < 1e-3:
+            break
+    return refined if np.linalg.norm(refined - shift) < 0.1 else shift

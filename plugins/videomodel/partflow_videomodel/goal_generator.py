@@ -42,7 +42,9 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
         self.retriever = RetrievalGenerator(RetrievalParams(data=params.data, num_frames=params.num_frames or None,
                                                             align=params.align, scene_goal=params.scene_goal,
                                                             hinge_bend=params.hinge_bend,
-                                                            appearance=params.appearance))
+                                                            appearance=params.appearance,
+                                                            hinge_from_scene=params.hinge_from_scene,
+                                                            scene_goal_refine=params.scene_goal_refine))
 
     def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
         if mask.mask.shape != observation.shape:

@@ -129,6 +129,10 @@ class GoalRetrievalGeneratorParams:
     appearance: Literal["demo", "current"] = "demo"
     """Splat the demo's part points or the current part's, carried by the demo's motion (the retrieval generator's
     ``appearance``)."""
+    hinge_from_scene: bool = False
+    """Move a door demo's hinge onto the current door's edge (the retrieval generator's ``hinge_from_scene``)."""
+    scene_goal_refine: bool = False
+    """Refine the scene goal by the target's centroid (the retrieval generator's ``scene_goal_refine``)."""
 
     def __post_init__(self) -> None:
         check_fields(self)
