@@ -34,7 +34,8 @@ from partflow.errors import ConfigError, PluginError  # noqa: E402
 from partflow.types import PartMask  # noqa: E402
 
 TINY = ModelConfig(size=16, frames=4, channels=(8, 16))
-TABLETOP = {"align": "yaw", "hinge_bend": True, "scene_goal": True, "appearance": "current"}
+TABLETOP = {"align": "yaw", "hinge_bend": True, "scene_goal": True, "appearance": "current",
+            "hinge_from_scene": True, "scene_goal_refine": True}
 TABLETOP_FIELDS = {f"reference_{k}": v for k, v in TABLETOP.items()}
 
 
@@ -83,6 +84,8 @@ def test_retrieval_options_default_to_the_retrieval_generators_and_are_checked()
         ModelConfig(reference="retrieval", reference_appearance="both")
     with pytest.raises(ValueError, match="reference_hinge_bend must be true or false"):
         ModelConfig(reference="retrieval", reference_hinge_bend=1)
+    with pytest.raises(ValueError, match="needs reference_appearance = 'current'"):
+        ModelConfig(reference="retrieval", reference_hinge_from_scene=True)
     with pytest.raises(ValueError, match="but reference = 'none'"):
         ModelConfig(reference_scene_goal=True)
     # the training config takes them in [model]
@@ -124,12 +127,15 @@ def test_the_generator_retrieves_as_the_model_was_trained_and_refuses_other_opti
     generator = build(checkpoint=str(tabletop_model))                       # unset: the model's
     assert make_params(generator._retriever) == TABLETOP
     same = build(checkpoint=str(tabletop_model), reference_align="yaw", reference_hinge_bend=True,
-                 reference_scene_goal=True, reference_appearance="current")
+                 reference_scene_goal=True, reference_appearance="current", reference_hinge_from_scene=True,
+                 reference_scene_goal_refine=True)
     assert make_params(same._retriever) == TABLETOP
     with pytest.raises((ConfigError, PluginError), match="reference_align = 'translation' here, 'yaw' in training"):
         build(checkpoint=str(tabletop_model), reference_align="translation")
     with pytest.raises((ConfigError, PluginError), match="reference_scene_goal = False here"):
         build(checkpoint=str(tabletop_model), reference_scene_goal=False)
+    with pytest.raises((ConfigError, PluginError), match="reference_hinge_from_scene = False here"):
+        build(checkpoint=str(tabletop_model), reference_hinge_from_scene=False)
     with pytest.raises((ValueError, PluginError), match="reference_appearance must be"):
         build(checkpoint=str(tabletop_model), reference_appearance="mine")
 

@@ -17,7 +17,7 @@ REFERENCES: tuple[str, ...] = ("none", "retrieval")
 REFERENCE_ALIGNS: tuple[str, ...] = ("translation", "yaw")
 REFERENCE_APPEARANCES: tuple[str, ...] = ("demo", "current")
 RETRIEVAL_DEFAULTS: dict[str, Any] = {"align": "translation", "hinge_bend": False, "scene_goal": False,
-                                      "appearance": "demo"}
+                                      "appearance": "demo", "hinge_from_scene": False, "scene_goal_refine": False}
 """The reference's retrieval options of a model that does not set them (every model trained before they existed):
 the retrieval generator's own defaults."""
 
@@ -83,6 +83,12 @@ class ModelConfig:
     reference_appearance: str = RETRIEVAL_DEFAULTS["appearance"]
     """Splat the demo's part points ('demo') or the current part's frame-0 points carried by the demo's motion
     ('current'; the retrieval generator's ``appearance``)."""
+    reference_hinge_from_scene: bool = RETRIEVAL_DEFAULTS["hinge_from_scene"]
+    """Turn a door about its own edge, the demo's hinge moved across it (the retrieval generator's
+    ``hinge_from_scene``; needs ``reference_appearance = 'current'``)."""
+    reference_scene_goal_refine: bool = RETRIEVAL_DEFAULTS["scene_goal_refine"]
+    """Centre a scene goal found again on its target by a mean shift (the retrieval generator's
+    ``scene_goal_refine``)."""
     mask_channel: bool = True
     """True: the part mask is a channel beside RGB and depth, in the condition, the reference and the output (the
     generated video carries per-frame part masks). False (the design ablation): the network never sees a mask (those
@@ -150,9 +156,13 @@ class ModelConfig:
         if self.reference_appearance not in REFERENCE_APPEARANCES:
             raise ValueError(f"reference_appearance must be one of {', '.join(REFERENCE_APPEARANCES)}, got "
                              f"{self.reference_appearance!r}")
-        for key in ("reference_hinge_bend", "reference_scene_goal"):
+        for key in ("reference_hinge_bend", "reference_scene_goal", "reference_hinge_from_scene",
+                    "reference_scene_goal_refine"):
             if not isinstance(getattr(self, key), bool):
                 raise ValueError(f"{key} must be true or false, got {getattr(self, key)!r}")
+        if self.reference_hinge_from_scene and self.reference_appearance != "current":
+            raise ValueError("reference_hinge_from_scene turns the current part about the door's own hinge, so it "
+                             "needs reference_appearance = 'current'")
         changed = [k for k, v in self.retrieval_options().items() if v != RETRIEVAL_DEFAULTS[k]]
         if changed and self.reference == "none":
             raise ValueError(f"reference_{changed[0]} configures the retrieved reference, but reference = 'none' "
@@ -160,8 +170,7 @@ class ModelConfig:
 
     def retrieval_options(self) -> dict[str, Any]:
         """The retrieval generator's options the reference is made with (``RetrievalParams`` keys)."""
-        return {"align": self.reference_align, "hinge_bend": self.reference_hinge_bend,
-                "scene_goal": self.reference_scene_goal, "appearance": self.reference_appearance}
+        return {key: getattr(self, f"reference_{key}") for key in RETRIEVAL_DEFAULTS}
 
     def task_index(self, task: str) -> int:
         """The embedding row of ``task`` (one of ``task_names``)."""

@@ -174,8 +174,8 @@ def reference_options(trained: TrainedModel, params: RegressionGeneratorParams |
     options = trained.config.retrieval_options()
     if params is None:
         return options
-    asked = {"align": params.reference_align or None, "hinge_bend": params.reference_hinge_bend,
-             "scene_goal": params.reference_scene_goal, "appearance": params.reference_appearance or None}
+    asked = {key: getattr(params, f"reference_{key}") for key in options}
+    asked = {key: (None if value == "" else value) for key, value in asked.items()}   # "" / None: the model's
     wrong = [f"reference_{k} = {v!r} here, {options[k]!r} in training" for k, v in asked.items()
              if v is not None and v != options[k]]
     if wrong:

@@ -57,6 +57,12 @@ class RegressionGeneratorParams:
     reference_appearance: str = ""
     """For a retrieval-conditioned model: 'demo' or 'current' part points splatted (``appearance``); empty takes the
     model's, a set value must equal it."""
+    reference_hinge_from_scene: bool | None = None
+    """For a retrieval-conditioned model: turn a door about its own edge (``hinge_from_scene``); unset takes the
+    model's, a set value must equal it."""
+    reference_scene_goal_refine: bool | None = None
+    """For a retrieval-conditioned model: centre a scene goal on its target (``scene_goal_refine``); unset takes the
+    model's, a set value must equal it."""
     residual_resolution: str = "crop"
     """For a residual retrieval-conditioned model (``reference_residual = true``): ``"crop"`` rebuilds the future from
     the 64-pixel crop like any other model and pastes it back; ``"full"`` adds the network's correction, upsampled, to
@@ -76,7 +82,8 @@ class RegressionGeneratorParams:
         if self.reference_appearance not in ("", "demo", "current"):
             raise ValueError(f"reference_appearance must be 'demo', 'current' or empty (the model's), got "
                              f"{self.reference_appearance!r}")
-        for key in ("reference_hinge_bend", "reference_scene_goal"):
+        for key in ("reference_hinge_bend", "reference_scene_goal", "reference_hinge_from_scene",
+                    "reference_scene_goal_refine"):
             if getattr(self, key) is not None and not isinstance(getattr(self, key), bool):
                 raise ValueError(f"{key} must be true or false (or unset: the model's), got {getattr(self, key)!r}")
         if self.residual_resolution not in ("full", "crop"):
