@@ -63,7 +63,15 @@ def run_pair(config_path: Path, embodiment: str, simulator: str, args: argparse.
         recorder.snapshot()  # the final state
     finally:
         scene.close()
-    return {"result": result, "plan": plans[0] if plans else None, "frames": recorder.frames}
+    return {"result": result, "plan": plans[0] if plans else None, "frames": recorder.frames,
+            "oracles": config.oracles(), "hybrids": backends.hybrids()}
+
+
+def perception_label(run: dict) -> str:
+    """What the figure's title says of the run's backends: its ORACLE and HYBRID ones, by role."""
+    parts = [f"ORACLE: {', '.join(run['oracles'])}"] if run["oracles"] else []
+    parts += [f"HYBRID (recorded demos at inference): {', '.join(run['hybrids'])}"] if run["hybrids"] else []
+    return "; ".join(parts) or "no oracle or hybrid backend"
 
 
 def draw(out: Path, args: argparse.Namespace, runs: dict[tuple[str, str], dict]) -> Path:
@@ -99,7 +107,7 @@ def draw(out: Path, args: argparse.Namespace, runs: dict[tuple[str, str], dict])
         axes[row, 0].text(-0.1, 0.5, f"{embodiment}\n{simulator}\n{outcome}", transform=axes[row, 0].transAxes,
                           ha="right", va="center", fontsize=8)
     fig.suptitle(f"tabletop {args.task}, seed {args.seed}, camera {args.camera}: one predicted part motion, "
-                 "each embodiment's execution (perception roles are ORACLES)", fontsize=10)
+                 f"each embodiment's execution\n({perception_label(next(iter(runs.values())))})", fontsize=10)
     return save_figure(fig, out / "cross_embodiment.png")
 
 
