@@ -53,7 +53,7 @@ FORMAT_VERSION = 1
 """Version of the clip format written by :func:`write_clip`; :func:`read_clip` reads only the versions it knows."""
 KNOWN_VERSIONS = (1,)
 
-EVAL_SEEDS: dict[str, range] = {"metaworld": range(0, 25), "tabletop": range(0, 20)}
+EVAL_SEEDS: dict[str, range] = {"metaworld": range(0, 25), "tabletop": range(0, 20), "kitchen": range(0, 25)}
 """Seeds each suite's benchmark evaluates on; demonstrations must not be recorded on them (train/test leakage)."""
 DEFAULT_SEEDS: tuple[int, ...] = tuple(range(100, 105))
 """Seeds ``partflow record`` uses by default: 5 demonstrations per task x camera, disjoint from the eval seeds."""
