@@ -1,4 +1,5 @@
-"""The Panda embodiment: one model (pybullet_data's panda.urdf), one set of kinematic facts, two inserting drivers.
+"""The Panda embodiment: one model (pybullet_data's panda.urdf), one set of kinematic facts, two inserting drivers,
+and one adopting driver for Franka Kitchen's resident Franka (its own kinematics, the same hand facts).
 
 Facts measured on the model (:mod:`partflow_panda.hand`): the flange is ``panda_grasptarget`` (0.105 m along the
 hand's z axis); the canonical gripper frame sits 1.7 mm behind it, midway between the finger pads, closing along
@@ -32,17 +33,29 @@ from partflow_panda.params import PandaParams
 
 if TYPE_CHECKING:
     from partflow_panda.kinematics import PandaKinematics
+    from partflow_panda.kitchen_kinematics import KitchenKinematics
+
+KITCHEN_FRANKA = Support(Simulator.MUJOCO, Meeting.ADOPT, "kitchen-franka")
+"""Franka Kitchen's scenes: the Franka already stands in the kitchen (gymnasium-robotics' kitchen_env_model.xml)."""
 
 
 class PandaEmbodiment(Embodiment):
-    """The Franka Panda arm with its parallel-jaw hand, inserted into PyBullet or MuJoCo scenes."""
+    """The Franka Panda arm with its parallel-jaw hand, inserted into PyBullet or MuJoCo scenes, or adopting the
+    Franka a Franka Kitchen scene holds.
 
-    supports = (Support(Simulator.PYBULLET, Meeting.INSERT), Support(Simulator.MUJOCO, Meeting.INSERT))
+    Kinematics follow the robot driven: :meth:`solve_ik` and :meth:`forward_kinematics` use the kitchen Franka's
+    model from the :meth:`connect` that adopted it until a connect to an inserted Panda, and the URDF's otherwise (the
+    kitchen's arm has other joint zeros and ranges; the hand, the flange and the grasp offset are the same)."""
+
+    supports = (Support(Simulator.PYBULLET, Meeting.INSERT), Support(Simulator.MUJOCO, Meeting.INSERT),
+                KITCHEN_FRANKA)
     waypoint_joint_step_rad = 0.5  # waypoints ~1 cm apart: a bigger jump is a change of IK branch
 
     def __init__(self, params: PandaParams | None = None) -> None:
         super().__init__(params or PandaParams())
         self._kinematics: PandaKinematics | None = None
+        self._adopted: KitchenKinematics | None = None
+        """The kitchen Franka's kinematics while the last connect() adopted it."""
         self._bodies: weakref.WeakKeyDictionary[Host, int] = weakref.WeakKeyDictionary()
         """The PyBullet body inserted into each host (MuJoCo finds its robot by name)."""
 
@@ -78,10 +91,11 @@ class PandaEmbodiment(Embodiment):
         return self._kinematics
 
     def solve_ik(self, flange_pose: np.ndarray, initial: np.ndarray | None = None) -> np.ndarray:
-        return self.kinematics.solve(flange_pose, initial)
+        """IK of the robot driven: the adopted kitchen Franka's, else the URDF Panda's (base frame)."""
+        return (self._adopted or self.kinematics).solve(flange_pose, initial)
 
     def forward_kinematics(self, joints: np.ndarray) -> np.ndarray:
-        return self.kinematics.forward(joints)
+        return (self._adopted or self.kinematics).forward(joints)
 
     # the simulators -----------------------------------------------------------------------------------------------
     def insert(self, host: Host, slot: RobotSlot) -> None:
@@ -97,8 +111,11 @@ class PandaEmbodiment(Embodiment):
             attach_panda(host.spec, slot.mount, self.params.grip_force_n)
 
     def connect(self, host: Host, slot: RobotSlot) -> RobotDriver:
-        """The driver of the Panda :meth:`insert` put into ``host``."""
+        """The driver of the Panda :meth:`insert` put into ``host``, or of the kitchen's resident Franka."""
         self.check_slot(host, slot)
+        if slot.support == KITCHEN_FRANKA:
+            return self._adopt_kitchen(host)
+        self._adopted = None
         if isinstance(host, PyBulletHost):
             from partflow_panda.pybullet_driver import PandaPyBulletDriver
 
@@ -109,6 +126,14 @@ class PandaEmbodiment(Embodiment):
         from partflow_panda.mujoco_driver import PandaMuJoCoDriver
 
         return PandaMuJoCoDriver(self, host, slot)
+
+    def _adopt_kitchen(self, host: MuJoCoHost) -> RobotDriver:
+        """A driver of the kitchen's Franka, IK on a private copy of the host's compiled model."""
+        from partflow_panda.kitchen_driver import KitchenFrankaDriver
+        from partflow_panda.kitchen_kinematics import KitchenKinematics
+
+        self._adopted = KitchenKinematics(host.model, self.params)
+        return KitchenFrankaDriver(self, host, self._adopted)
 
     def close(self) -> None:
         """Disconnect the private kinematics client."""
