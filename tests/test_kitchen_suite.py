@@ -103,10 +103,13 @@ def test_render_is_seeded_deterministic_and_never_shows_the_robot(scenes):
     assert not np.array_equal(view_a, obs_a.rgb)
 
 
-def test_camera_model_matches_rays(scenes):
+@pytest.mark.parametrize("camera", CAMERAS)
+def test_camera_model_matches_rays(scenes, camera):
+    """Depth, intrinsics and extrinsics agree with a ray cast (which also meets a geom the camera would sit inside,
+    one the renderer shows nothing of)."""
     scene = scenes("sliding-door")
     scene.reset(100)
-    obs = scene.observe("front-right")
+    obs = scene.observe(camera)
     k, pose = obs.intrinsics, obs.world_from_camera
     ys, xs = np.nonzero(np.isin(obs.segmentation, scene.part_ids()))
     u, v = float(xs[len(xs) // 2]), float(ys[len(ys) // 2])
@@ -190,13 +193,13 @@ def test_params_are_checked():
 def test_record_writes_a_scripted_clip_and_refuses_eval_seeds(suite, tmp_path):
     with pytest.raises(ConfigError, match="evaluation seeds"):
         check_seeds("kitchen", [24, 100])
-    summary = record(suite, tmp_path, tasks=["sliding-door"], cameras=["front-right"], seeds=[100], num_frames=3,
+    summary = record(suite, tmp_path, tasks=["sliding-door"], cameras=["left"], seeds=[100], num_frames=3,
                      suite_name="kitchen", progress=False)
     assert len(summary.recorded) == 1 and not summary.failed
     (path,) = list_clips(tmp_path)
     clip = read_clip(path)
     assert (clip.suite, clip.task, clip.camera, clip.seed, clip.num_frames) == ("kitchen", "sliding-door",
-                                                                               "front-right", 100, 4)
+                                                                               "left", 100, 4)
     assert clip.oracle and "scripted" in clip.source
     assert clip.masks.sum(axis=(1, 2)).min() > 0
     assert np.linalg.norm(clip.part_poses[-1][:3, 3] - clip.part_poses[0][:3, 3]) > 0.3  # slid 0.37 m
@@ -205,7 +208,7 @@ def test_record_writes_a_scripted_clip_and_refuses_eval_seeds(suite, tmp_path):
 def test_the_oracle_moves_coupled_joints_along(scenes):
     scene = scenes("turning-light-on")
     scene.reset(100)
-    video = scene.oracle_future("front-right", 2)
+    video = scene.oracle_future("left", 2)
     model = scene.model
     qpos = scene.data.qpos.copy()
     qpos[model.jnt_qposadr[model.joint("light_switch").id]] = video.info["joint_values"][-1]

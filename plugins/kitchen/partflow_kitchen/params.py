@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from partflow.errors import ConfigError
 
-CAMERAS: tuple[str, ...] = ("front-left", "front-right")
+CAMERAS: tuple[str, ...] = ("front-left", "left")
 """The suite's two free cameras (defined in :mod:`partflow_kitchen.model`); each sees the five tasks' handles."""
 
 MIN_IMAGE_SIZE = 16
