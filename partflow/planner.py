@@ -17,6 +17,8 @@ from scipy.ndimage import binary_erosion
 
 from partflow.errors import InputError, PartLeftFrameError, PlanningError, PluginError, UnreachableError
 from partflow.geometry.camera import depth_edges, depth_to_points
+from partflow.geometry.reprojection import MIN_POINTS as REPROJECTION_MIN_POINTS
+from partflow.geometry.reprojection import fit_rigid_2d
 from partflow.geometry.rigid import RigidFitOptions, fit_rigid, rotation_angle_deg
 from partflow.geometry.scene_flow import LiftOptions, lift_tracks
 from partflow.geometry.trajectory import accumulate, apply_motion, carry_point
@@ -70,6 +72,10 @@ class PlannerOptions:
     """Pixel stride of the scene cloud handed to the grasp detector for collision checks."""
     border_margin_px: float = nonnegative(3.0)
     """A track lost within this distance of the image border counts as having left the frame."""
+    motion_from: Literal["scene-flow", "optical-flow"] = "scene-flow"
+    """'scene-flow' (the method): each frame's tracks lifted through that frame's depth and a rigid fit in 3D;
+    'optical-flow' (the paper's "w/o scene flow" ablation, as AVDC plans): the points lifted from frame 0's depth only
+    and each frame's motion fitted to reproject them onto its 2D tracks."""
     seed: int = seed_field()
 
     def __post_init__(self) -> None:
@@ -166,7 +172,9 @@ class Planner:
         with _timed(timings, "lift"):
             flow = lift_tracks(tracks, video, LiftOptions(opts.drop_depth_edges, opts.edge_threshold_m))
         with _timed(timings, "fit"):
-            fits, steps = self._fit_motion(flow.points, flow.valid, tracks, video, warnings, notes)
+            fits, steps = (self._fit_motion_2d(flow.points[0], flow.valid[0], tracks, video, warnings)
+                           if opts.motion_from == "optical-flow"
+                           else self._fit_motion(flow.points, flow.valid, tracks, video, warnings, notes))
             part_poses = accumulate(steps)
         carry_rotation = all(rotation_angle_deg(t) <= opts.max_step_rotation_deg for t in steps)
         with _timed(timings, "grasp"):
@@ -300,6 +308,36 @@ class Planner:
                 warnings.append(f"frame {n}: only {fit.num_inliers}/{count} points agree with the fitted motion")
             if fit.rmse > opts.max_rmse_m:
                 warnings.append(f"frame {n}: fit residual {1000 * fit.rmse:.1f} mm > {1000 * opts.max_rmse_m:.1f} mm")
+        return fits, steps
+
+    def _fit_motion_2d(self, points0: np.ndarray, valid0: np.ndarray, tracks: Tracks, video: RGBDVideo,
+                       warnings: list[str]) -> tuple[list[RigidFit], list[np.ndarray]]:
+        """``motion_from = "optical-flow"`` (the paper's "w/o scene flow" ablation): the part's points lifted from
+        frame 0's depth only, and each frame's motion from 0 the rigid transform that reprojects them onto that frame's
+        2D tracks (:func:`~partflow.geometry.reprojection.fit_rigid_2d`); no future depth is read."""
+        opts = self.options
+        fits: list[RigidFit] = []
+        steps: list[np.ndarray] = []
+        previous = np.eye(4)
+        for n in range(1, tracks.num_frames):
+            both = valid0 & tracks.visible[n]
+            count = int(both.sum())
+            if count < REPROJECTION_MIN_POINTS:
+                if n - 1 < opts.min_plan_frames:
+                    self._raise_lost(n, count, tracks, video)
+                warnings.append(f"frame {n}: the part can no longer be followed ({count} tracks survive); the plan "
+                                f"stops at frame {n - 1} of {tracks.num_frames - 1}")
+                break
+            fit = fit_rigid_2d(points0[both], tracks.points[n][both], video.intrinsics, video.world_from_camera,
+                               initial=previous)
+            step = fit.transform @ np.linalg.inv(previous)
+            previous = fit.transform
+            fits.append(RigidFit(step, fit.num_points, fit.num_inliers, fit.rmse))
+            steps.append(step)
+            if count < opts.min_points:
+                warnings.append(f"frame {n}: the fit rests on {count} points (< min_points={opts.min_points})")
+            if fit.num_inliers < opts.min_inlier_fraction * count:
+                warnings.append(f"frame {n}: only {fit.num_inliers}/{count} tracks agree with the fitted motion")
         return fits, steps
 
     def _mask_centroids(self, video: RGBDVideo) -> np.ndarray | None:
