@@ -259,3 +259,14 @@ def test_handles_reachable_from_the_default_base(adopted):
         assert dp <= 0.002 and dr <= 1.0, site
     with pytest.raises(UnreachableError, match="mm / "):
         panda.solve_ik(driver.placement().to_base(head_on(host, "hinge_site1", 0.0) @ to_flange))
+
+
+def test_batched_chain_matches_mujoco_fk(adopted):
+    """The IK's numpy chain (all starts at once) is the kitchen model's kinematics: it agrees with MuJoCo's FK."""
+    panda, _, driver = adopted
+    kinematics = panda._adopted  # the package's own state: the kinematics the adopting connect() made
+    low, high = driver.joint_limits()
+    joints = np.random.default_rng(7).uniform(low, high, size=(10, 7))
+    flanges, _, _ = kinematics.chain.forward(joints)
+    for q, flange in zip(joints, flanges, strict=True):
+        assert np.allclose(flange, panda.forward_kinematics(q), atol=1e-9)

@@ -1,10 +1,11 @@
-"""IK of the kitchen's own Franka: damped least squares on a private copy of the kitchen's MuJoCo model.
+"""IK of the kitchen's own Franka: damped least squares on the kitchen's MuJoCo model, all starts at once.
 
-The copy holds the model the kitchen scene compiled; its own ``MjData`` is touched by nothing else, so an answer
-depends only on the call's arguments (and the parameters). Poses are in the robot's base frame (``panda0_link0``,
-which the kitchen never moves). Multi-start like :class:`~partflow_panda.kinematics.PandaKinematics`: the caller's
-start, fixed rest poses, then seeded random starts; every answer is checked by FK, and an unreached pose is an
-:class:`~partflow.errors.UnreachableError` with the best residual.
+The arm is read from the model the kitchen scene compiled (:class:`~partflow_panda.kitchen_chain.SerialChain`, batched
+numpy FK and Jacobians); a private copy of that model with its own ``MjData`` checks every answer by MuJoCo's FK.
+Nothing else touches either, so an answer depends only on the call's arguments (and the parameters). Poses are in
+the robot's base frame (``panda0_link0``, which the kitchen never moves). Multi-start like
+:class:`~partflow_panda.kinematics.PandaKinematics`: the caller's start, fixed rest poses, then seeded random starts;
+an unreached pose is an :class:`~partflow.errors.UnreachableError` with the best residual.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from partflow.errors import ConfigError, InputError, UnreachableError
 from partflow_panda import kitchen_model as km
 from partflow_panda.kinematics import REST_POSES as PANDA_REST_POSES
 from partflow_panda.kinematics import ROTATION_WEIGHT, check_joints, pose_error
+from partflow_panda.kitchen_chain import SerialChain, rotation_errors
 from partflow_panda.params import PandaParams
 
 URDF_JOINT_OFFSET = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -np.pi / 2, -np.pi / 4])
@@ -25,6 +27,9 @@ URDF_JOINT_OFFSET = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -np.pi / 2, -np.pi / 4])
 ``euler='1.57 ...'`` rounding; positions to 1e-6 m). Its joint 6 range -1.657..2.113 is the URDF's -0.087..3.684."""
 REST_POSES = (km.HOME, *(tuple(np.add(q, URDF_JOINT_OFFSET)) for q in PANDA_REST_POSES))
 """Fixed starts: the kitchen's keyframe arm, then the Panda's own rest poses in the kitchen's joint convention."""
+EXTRA_RANDOM_STARTS = 8
+"""Random starts beyond the Panda's ``ik_random_starts``: the kitchen's joint 6 range (-1.66..2.11, against the
+URDF's -0.02..3.75 with another zero) makes fixed starts reach fewer wrist pitches, so more of them are drawn."""
 DLS_ITERATIONS = 100
 DLS_DAMPING = 0.05
 """Damping (lambda) of the least-squares step: small enough to converge in tens of iterations, large enough that
@@ -35,26 +40,6 @@ REFINE_FRACTION = 0.05
 STALL_ITERATIONS = 15
 """A start whose best residual has not improved by 1 % in this many iterations is given up (a joint limit or a
 local minimum holds it)."""
-
-
-EXTRA_RANDOM_STARTS = 8
-"""Random starts beyond the Panda's ``ik_random_starts``: the kitchen's joint 6 range (-1.66..2.11, against the
-URDF's -0.02..3.75 with another zero) makes fixed starts reach fewer wrist pitches, so more of them are drawn."""
-
-
-def rotation_error(rotation: np.ndarray) -> np.ndarray:
-    """The rotation vector of a 3x3 rotation (its log map), without scipy's per-call overhead (the IK loop's own)."""
-    skew = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]])
-    angle = float(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)))
-    sine = np.sin(angle)
-    if sine > 1e-6:
-        return skew * (angle / (2 * sine))
-    if angle < 1.0:  # near identity: the skew part is twice the rotation vector
-        return skew / 2
-    # near a half turn: the axis is the column of R + I with the largest norm
-    columns = rotation + np.eye(3)
-    axis = columns[:, int(np.argmax(np.linalg.norm(columns, axis=0)))]
-    return angle * axis / np.linalg.norm(axis)
 
 
 def named_ids(m: mujoco.MjModel, kind: mujoco.mjtObj, names: tuple[str, ...]) -> np.ndarray:
@@ -87,13 +72,11 @@ class KitchenKinematics:
         self.base_pose[:3, :3] = self.data.xmat[base].reshape(3, 3)
         self.base_pose[:3, 3] = self.data.xpos[base]
         self._base_inv = np.linalg.inv(self.base_pose)
-        self._joints = joints
+        self.chain = SerialChain(m, joints, base, self.wrist_from_flange)
 
     def forward(self, joints: np.ndarray) -> np.ndarray:
-        """The flange's 4x4 pose in the base frame for arm ``joints``."""
-        return self._forward(check_joints(joints))
-
-    def _forward(self, q: np.ndarray) -> np.ndarray:
+        """The flange's 4x4 pose in the base frame for arm ``joints`` (MuJoCo's FK on the private copy)."""
+        q = check_joints(joints)
         self.data.qpos[self.qpos_adr] = q
         mujoco.mj_kinematics(self.model, self.data)
         wrist = np.eye(4)
@@ -101,44 +84,43 @@ class KitchenKinematics:
         wrist[:3, 3] = self.data.xpos[self._wrist]
         return self._base_inv @ wrist @ self.wrist_from_flange
 
-    def _jacobian(self, flange: np.ndarray) -> np.ndarray:
-        """The 6x7 base-frame Jacobian (linear, angular) of the flange at the last :meth:`_forward`'s joints: each
-        hinge's world axis and anchor (from ``mj_kinematics``; cheaper than ``mj_comPos`` + ``mj_jac`` on the
-        whole kitchen)."""
-        rot = self._base_inv[:3, :3]
-        axes = self.data.xaxis[self._joints] @ rot.T
-        anchors = self.data.xanchor[self._joints] @ rot.T + self._base_inv[:3, 3]
-        return np.vstack([np.cross(axes, flange[:3, 3] - anchors).T, axes.T])
-
-    def _from(self, target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """Damped least squares from ``start`` (clipped to the limits each iteration); the best joints seen and
-        their residual (m, deg)."""
+    def _from(self, target: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Damped least squares from each of ``starts`` (N, 7) together, clipped to the limits every iteration: the
+        best joints each reached (N, 7) and their residuals (m, deg), the best checked by MuJoCo's FK."""
         tol_m, tol_deg = self.params.ik_tolerance_m, self.params.ik_tolerance_deg
-        q = np.clip(start, self.lower, self.upper)
-        best, best_cost, since = (q, np.inf, np.inf), np.inf, 0
+        q = np.clip(starts, self.lower, self.upper)
+        best_q, best_cost = q.copy(), np.full(len(q), np.inf)
+        since, active = np.zeros(len(q), dtype=int), np.ones(len(q), dtype=bool)
         for _ in range(DLS_ITERATIONS):
-            flange = self._forward(q)
-            dp, dr = pose_error(flange, target)
-            cost = dp + np.deg2rad(dr) * ROTATION_WEIGHT
-            if cost < best_cost:
-                best, since = (q.copy(), dp, dr), 0 if cost < 0.99 * best_cost else since + 1
-                best_cost = cost
-            else:
-                since += 1
-            if (dp <= REFINE_FRACTION * tol_m and dr <= REFINE_FRACTION * tol_deg) or since >= STALL_ITERATIONS:
+            rows = np.flatnonzero(active)
+            flange, axes, origins = self.chain.forward(q[rows])
+            dp_vec = target[:3, 3] - flange[:, :3, 3]
+            dr_vec = rotation_errors(target[:3, :3] @ flange[:, :3, :3].transpose(0, 2, 1))
+            dp, dr = np.linalg.norm(dp_vec, axis=1), np.linalg.norm(dr_vec, axis=1)
+            cost = dp + dr * ROTATION_WEIGHT
+            better = cost < best_cost[rows]
+            since[rows] = np.where(better & (cost < 0.99 * best_cost[rows]), 0, since[rows] + 1)
+            best_q[rows[better]], best_cost[rows[better]] = q[rows[better]], cost[better]
+            done = ((dp <= REFINE_FRACTION * tol_m) & (np.rad2deg(dr) <= REFINE_FRACTION * tol_deg)) | (
+                since[rows] >= STALL_ITERATIONS)
+            active[rows[done]] = False
+            if not active.any():
                 break
-            error = np.concatenate([target[:3, 3] - flange[:3, 3], rotation_error(target[:3, :3] @ flange[:3, :3].T)])
-            jac = self._jacobian(flange)
-            step = jac.T @ np.linalg.solve(jac @ jac.T + DLS_DAMPING**2 * np.eye(6), error)
-            step *= min(1.0, MAX_STEP_RAD / max(float(np.max(np.abs(step))), 1e-12))
-            q = np.clip(q + step, self.lower, self.upper)
-        return best
+            keep = ~done
+            jac = self.chain.jacobians(flange[keep], axes[keep], origins[keep])
+            error = np.concatenate([dp_vec[keep], dr_vec[keep]], axis=1)
+            gram = jac @ jac.transpose(0, 2, 1) + DLS_DAMPING**2 * np.eye(6)
+            step = np.einsum("nji,nj->ni", jac, np.linalg.solve(gram, error[..., None])[..., 0])
+            step *= np.minimum(1.0, MAX_STEP_RAD / np.maximum(np.abs(step).max(axis=1), 1e-12))[:, None]
+            q[rows[keep]] = np.clip(q[rows[keep]] + step, self.lower, self.upper)
+        residuals = np.array([pose_error(self.forward(b), target) for b in best_q])
+        return best_q, residuals[:, 0], residuals[:, 1]
 
-    def _starts(self) -> list[np.ndarray]:
+    def _starts(self) -> np.ndarray:
         starts = [np.clip(np.asarray(q), self.lower, self.upper) for q in REST_POSES]
         rng = np.random.default_rng(self.params.ik_seed)  # the same random starts on every call
         count = self.params.ik_random_starts + EXTRA_RANDOM_STARTS
-        return starts + [rng.uniform(self.lower, self.upper) for _ in range(count)]
+        return np.array(starts + [rng.uniform(self.lower, self.upper) for _ in range(count)])
 
     def solve(self, target: np.ndarray, initial: np.ndarray | None = None) -> np.ndarray:
         """Arm joints putting the flange at ``target`` (base frame): from ``initial``, its answer when it gets
@@ -146,36 +128,34 @@ class KitchenKinematics:
         limits. :class:`UnreachableError` with the best residual when none does."""
         target = _check_target(target)
         if initial is not None:
-            q, dp, dr = self._from(target, check_joints(initial))
-            if self._within(dp, dr):
-                return q
-        found, best, starts = [], (np.inf, np.inf, np.inf), self._starts()
-        for start in starts:
-            q, dp, dr = self._from(target, start)
-            if self._within(dp, dr):
-                found.append(q)
-            best = min(best, (dp + np.deg2rad(dr) * ROTATION_WEIGHT, dp, dr))
+            q, dp, dr = self._from(target, check_joints(initial)[None])
+            if self._within(dp[0], dr[0]):
+                return q[0]
+        q, dp, dr = self._from(target, self._starts())
+        found = [s for s, e_p, e_r in zip(q, dp, dr, strict=True) if self._within(e_p, e_r)]
         if found:
             return max(found, key=self.limit_margin)
+        k = int(np.argmin(dp + np.deg2rad(dr) * ROTATION_WEIGHT))
         p = self.params
         raise UnreachableError(
             f"kitchen Franka IK: no joints put the flange at {np.round(target[:3, 3], 3).tolist()} m, approach "
-            f"{np.round(target[:3, 2], 3).tolist()} (base frame): best of {len(starts) + (initial is not None)} "
-            f"starts is {1000 * best[1]:.1f} mm / {best[2]:.2f} deg off (tolerance {1000 * p.ik_tolerance_m:.1f} mm "
-            f"/ {p.ik_tolerance_deg} deg)")
+            f"{np.round(target[:3, 2], 3).tolist()} (base frame): best of {len(q) + (initial is not None)} starts "
+            f"is {1000 * dp[k]:.1f} mm / {dr[k]:.2f} deg off (tolerance {1000 * p.ik_tolerance_m:.1f} mm / "
+            f"{p.ik_tolerance_deg} deg)")
 
     def track(self, target: np.ndarray, current: np.ndarray) -> np.ndarray:
         """Joints for a driver following a commanded pose from ``current``: the solver from there; when that falls
         short, the multi-start solution nearest ``current``; when none gets there, the nearest approach from
         ``current``. Never raises."""
         target = _check_target(target)
-        q, dp, dr = self._from(target, check_joints(current))
-        if self._within(dp, dr):
-            return q
-        solutions = [s for s, e_p, e_r in (self._from(target, start) for start in self._starts())
-                     if self._within(e_p, e_r)]
+        current = check_joints(current)
+        q, dp, dr = self._from(target, current[None])
+        if self._within(dp[0], dr[0]):
+            return q[0]
+        many, e_p, e_r = self._from(target, self._starts())
+        solutions = [s for s, a, b in zip(many, e_p, e_r, strict=True) if self._within(a, b)]
         if not solutions:
-            return q
+            return q[0]
         return min(solutions, key=lambda s: float(np.max(np.abs(s - current))))
 
     def limit_margin(self, q: np.ndarray) -> float:

@@ -29,13 +29,18 @@ HOME = (0.16, -1.76, 1.84, -2.51, 0.36, 0.79, 1.55)
 """The arm of the model's keyframe (the pose FrankaKitchen-v1 resets to before its noise)."""
 
 
+def quat_matrix(quat: np.ndarray) -> np.ndarray:
+    """The 3x3 rotation of a MuJoCo (w, x, y, z) quaternion."""
+    w, x, y, z = np.asarray(quat, dtype=np.float64) / np.linalg.norm(quat)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
 def wrist_from_finger(finger_pos: np.ndarray, finger_quat: np.ndarray) -> np.ndarray:
     """The 4x4 pose of a finger body (closed) in the wrist frame, from the model's body_pos / body_quat (w, x, y, z)."""
-    w, x, y, z = np.asarray(finger_quat, dtype=np.float64) / np.linalg.norm(finger_quat)
     pose = np.eye(4)
-    pose[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+    pose[:3, :3] = quat_matrix(finger_quat)
     pose[:3, 3] = finger_pos
     return pose
 
