@@ -16,6 +16,7 @@ from partflow_panda import hand  # noqa: E402
 from partflow_panda import kitchen_model as km  # noqa: E402
 from partflow_panda.embodiment import KITCHEN_FRANKA, PandaEmbodiment  # noqa: E402
 from partflow_panda.kinematics import pose_error  # noqa: E402
+from partflow_panda.params import PandaParams  # noqa: E402
 
 from partflow.errors import ConfigError, UnreachableError  # noqa: E402
 from partflow.robots import Meeting, MuJoCoHost, RobotSlot, Simulator, Support  # noqa: E402
@@ -63,9 +64,13 @@ def kitchen_model():
     return mujoco.MjModel.from_xml_path(kitchen_xml())
 
 
+def kitchen_panda() -> PandaEmbodiment:
+    return PandaEmbodiment(PandaParams(arm_model="kitchen-franka"))
+
+
 @pytest.fixture
 def adopted():
-    panda = PandaEmbodiment()
+    panda = kitchen_panda()
     host = KitchenHost()
     driver = panda.connect(host, SLOT)
     yield panda, host, driver
@@ -75,7 +80,7 @@ def adopted():
 def test_supports_adopting_the_kitchen_franka():
     assert Support(Simulator.MUJOCO, Meeting.ADOPT, km.ROBOT) in PandaEmbodiment.supports
     with pytest.raises(ConfigError, match="adopts metaworld-sawyer"):
-        PandaEmbodiment().connect(KitchenHost(), RobotSlot(Support(Simulator.MUJOCO, Meeting.ADOPT, "metaworld-sawyer")))
+        kitchen_panda().connect(KitchenHost(), RobotSlot(Support(Simulator.MUJOCO, Meeting.ADOPT, "metaworld-sawyer")))
 
 
 def test_flange_on_the_kitchen_hand(adopted):
@@ -167,7 +172,7 @@ def grasp_flange(panda: PandaEmbodiment, centre: np.ndarray, standoff: float) ->
 
 
 def test_driver_closes_on_a_box_and_holds_it():
-    panda = PandaEmbodiment()
+    panda = kitchen_panda()
     host = KitchenHost(box=True)
     driver = panda.connect(host, SLOT)
     try:
@@ -186,7 +191,7 @@ def test_driver_closes_on_a_box_and_holds_it():
 
 
 def test_collision_query_sees_the_box_and_leaves_the_live_data():
-    panda = PandaEmbodiment()
+    panda = kitchen_panda()
     host = KitchenHost(box=True)
     driver = panda.connect(host, SLOT)
     try:
@@ -221,18 +226,27 @@ class EmptyWorld(MuJoCoHost):
         mujoco.mj_step(self._model, self._data, nstep=10)
 
 
-def test_kinematics_follow_the_robot_connected(adopted):
-    """After adopting the kitchen Franka, IK and FK are its own; a later inserted Panda gets the URDF's back."""
-    panda, _, driver = adopted
+def test_arm_model_picks_the_kinematics_and_refuses_the_other_robots_slot(adopted):
+    """IK and FK are the arm_model's, a pure choice of the parameters: the kitchen Franka's agree with the adopted
+    robot; the URDF's (the default) disagree there by more than 10 degrees; each refuses the other robot's slot."""
+    panda, host, driver = adopted
     home = np.asarray(km.HOME)
     assert np.allclose(panda.forward_kinematics(home), driver.placement().to_base(driver.ee_pose()), atol=1e-9)
-    world = EmptyWorld()
-    slot = RobotSlot(Support(Simulator.MUJOCO, Meeting.INSERT), np.eye(4))
-    panda.insert(world, slot)
-    world.compile()
-    inserted = panda.connect(world, slot)
-    assert np.allclose(panda.forward_kinematics(inserted.joint_state()), inserted.ee_pose(), atol=1e-5)
-    assert pose_error(panda.forward_kinematics(home), driver.placement().to_base(driver.ee_pose()))[1] > 10
+    urdf = PandaEmbodiment()
+    try:
+        assert pose_error(urdf.forward_kinematics(home), driver.placement().to_base(driver.ee_pose()))[1] > 10
+        with pytest.raises(ConfigError, match="arm_model=kitchen-franka"):
+            urdf.connect(KitchenHost(), SLOT)
+        world = EmptyWorld()
+        slot = RobotSlot(Support(Simulator.MUJOCO, Meeting.INSERT), np.eye(4))
+        with pytest.raises(ConfigError, match="arm_model=urdf"):
+            panda.insert(world, slot)
+        urdf.insert(world, slot)
+        world.compile()
+        inserted = urdf.connect(world, slot)
+        assert np.allclose(urdf.forward_kinematics(inserted.joint_state()), inserted.ee_pose(), atol=1e-5)
+    finally:
+        urdf.close()
 
 
 HANDLES = {"slide_site": 0.0, "light_site": 0.0, "hinge_site2": 0.0, "knob2_site": 0.0, "microhandle_site": 0.3}
@@ -264,7 +278,7 @@ def test_handles_reachable_from_the_default_base(adopted):
 def test_batched_chain_matches_mujoco_fk(adopted):
     """The IK's numpy chain (all starts at once) is the kitchen model's kinematics: it agrees with MuJoCo's FK."""
     panda, _, driver = adopted
-    kinematics = panda._adopted  # the package's own state: the kinematics the adopting connect() made
+    kinematics = panda.kitchen_kinematics
     low, high = driver.joint_limits()
     joints = np.random.default_rng(7).uniform(low, high, size=(10, 7))
     flanges, _, _ = kinematics.chain.forward(joints)

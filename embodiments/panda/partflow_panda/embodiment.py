@@ -43,9 +43,8 @@ class PandaEmbodiment(Embodiment):
     """The Franka Panda arm with its parallel-jaw hand, inserted into PyBullet or MuJoCo scenes, or adopting the
     Franka a Franka Kitchen scene holds.
 
-    Kinematics follow the robot driven: :meth:`solve_ik` and :meth:`forward_kinematics` use the kitchen Franka's
-    model from the :meth:`connect` that adopted it until a connect to an inserted Panda, and the URDF's otherwise (the
-    kitchen's arm has other joint zeros and ranges; the hand, the flange and the grasp offset are the same)."""
+    Its kinematics are the parameters' ``arm_model``: the URDF's (inserted Pandas) or the kitchen Franka's (adopted;
+    other joint zeros and ranges, the same hand, flange and grasp offset). A slot of the other robot is refused."""
 
     supports = (Support(Simulator.PYBULLET, Meeting.INSERT), Support(Simulator.MUJOCO, Meeting.INSERT),
                 KITCHEN_FRANKA)
@@ -54,8 +53,8 @@ class PandaEmbodiment(Embodiment):
     def __init__(self, params: PandaParams | None = None) -> None:
         super().__init__(params or PandaParams())
         self._kinematics: PandaKinematics | None = None
-        self._adopted: KitchenKinematics | None = None
-        """The kitchen Franka's kinematics while the last connect() adopted it."""
+        self._kitchen: KitchenKinematics | None = None
+        """The kitchen Franka's kinematics (``arm_model = "kitchen-franka"``; made on first use)."""
         self._bodies: weakref.WeakKeyDictionary[Host, int] = weakref.WeakKeyDictionary()
         """The PyBullet body inserted into each host (MuJoCo finds its robot by name)."""
 
@@ -90,12 +89,37 @@ class PandaEmbodiment(Embodiment):
             self._kinematics = PandaKinematics(self.params)
         return self._kinematics
 
+    @property
+    def kitchen_kinematics(self) -> KitchenKinematics:
+        """The kitchen Franka's kinematics, on a private copy of gymnasium-robotics' kitchen model (made on first use)."""
+        if self._kitchen is None:
+            import mujoco
+
+            from partflow_panda.kitchen_kinematics import KitchenKinematics
+            from partflow_panda.kitchen_model import kitchen_xml
+
+            self._kitchen = KitchenKinematics(mujoco.MjModel.from_xml_path(str(kitchen_xml())), self.params)
+        return self._kitchen
+
+    def _arm(self) -> PandaKinematics | KitchenKinematics:
+        return self.kitchen_kinematics if self.params.arm_model == "kitchen-franka" else self.kinematics
+
     def solve_ik(self, flange_pose: np.ndarray, initial: np.ndarray | None = None) -> np.ndarray:
-        """IK of the robot driven: the adopted kitchen Franka's, else the URDF Panda's (base frame)."""
-        return (self._adopted or self.kinematics).solve(flange_pose, initial)
+        """IK of the ``arm_model``'s arm (base frame)."""
+        return self._arm().solve(flange_pose, initial)
 
     def forward_kinematics(self, joints: np.ndarray) -> np.ndarray:
-        return (self._adopted or self.kinematics).forward(joints)
+        return self._arm().forward(joints)
+
+    def check_slot(self, host: Host, slot: RobotSlot) -> None:
+        """The core's check, then: the slot's robot is the ``arm_model``'s (kitchen-franka adopts, urdf inserts)."""
+        super().check_slot(host, slot)
+        kitchen = slot.support == KITCHEN_FRANKA
+        if kitchen != (self.params.arm_model == "kitchen-franka"):
+            want = "kitchen-franka" if kitchen else "urdf"
+            raise ConfigError(f"{self.label}: this slot is {slot.support}, but arm_model is "
+                              f"'{self.params.arm_model}', whose IK is another arm's; set "
+                              f"--set embodiment.arm_model={want} (the kitchen's Franka has other joint zeros)")
 
     # the simulators -----------------------------------------------------------------------------------------------
     def insert(self, host: Host, slot: RobotSlot) -> None:
@@ -115,7 +139,6 @@ class PandaEmbodiment(Embodiment):
         self.check_slot(host, slot)
         if slot.support == KITCHEN_FRANKA:
             return self._adopt_kitchen(host)
-        self._adopted = None
         if isinstance(host, PyBulletHost):
             from partflow_panda.pybullet_driver import PandaPyBulletDriver
 
@@ -128,12 +151,10 @@ class PandaEmbodiment(Embodiment):
         return PandaMuJoCoDriver(self, host, slot)
 
     def _adopt_kitchen(self, host: MuJoCoHost) -> RobotDriver:
-        """A driver of the kitchen's Franka, IK on a private copy of the host's compiled model."""
+        """A driver of the kitchen's Franka (IK on the embodiment's own copy of the kitchen model)."""
         from partflow_panda.kitchen_driver import KitchenFrankaDriver
-        from partflow_panda.kitchen_kinematics import KitchenKinematics
 
-        self._adopted = KitchenKinematics(host.model, self.params)
-        return KitchenFrankaDriver(self, host, self._adopted)
+        return KitchenFrankaDriver(self, host, self.kitchen_kinematics)
 
     def close(self) -> None:
         """Disconnect the private kinematics client."""

@@ -11,9 +11,30 @@ finger joints sit on ``panda_hand`` (0.107 m flange + 0.0584 m) turned the same 
 
 from __future__ import annotations
 
+from importlib.util import find_spec
+from pathlib import Path
+
 import numpy as np
 
+from partflow.errors import ConfigError
 from partflow_panda import model
+
+MODEL_RELPATH = ("envs", "assets", "kitchen_franka", "kitchen_assets", "kitchen_env_model.xml")
+"""The kitchen MJCF inside the gymnasium_robotics package."""
+
+
+def kitchen_xml() -> Path:
+    """The kitchen MJCF of the installed gymnasium-robotics, found without importing it (its import is slow); a
+    ConfigError when it is not installed."""
+    spec = find_spec("gymnasium_robotics")
+    if spec is None or not spec.submodule_search_locations:
+        raise ConfigError("arm_model = 'kitchen-franka' needs gymnasium-robotics 1.4.2 (its kitchen model): "
+                          "pip install -c constraints.txt gymnasium-robotics")
+    path = Path(next(iter(spec.submodule_search_locations))).joinpath(*MODEL_RELPATH)
+    if not path.is_file():
+        raise ConfigError(f"gymnasium-robotics has no kitchen model at {path} (expected version 1.4.2)")
+    return path
+
 
 ROBOT = "kitchen-franka"
 """The name the kitchen suite gives its resident robot in its :class:`~partflow.robots.Support`."""

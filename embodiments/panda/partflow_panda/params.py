@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from partflow.params import check_fields, count, nonnegative, positive, seed_field
 
@@ -18,6 +19,11 @@ class PandaParams:
     Panda's limit is 1.7 m/s), the approach at 0.25 m/s, wrist turns at 2.2 rad/s (its joints allow 2.2-2.6 rad/s,
     which the drivers enforce on their joint targets)."""
 
+    arm_model: Literal["urdf", "kitchen-franka"] = "urdf"
+    """Whose kinematics :meth:`PandaEmbodiment.solve_ik` and ``forward_kinematics`` are: pybullet_data's URDF (the
+    Panda it inserts into PyBullet and MuJoCo scenes) or Franka Kitchen's resident Franka (gymnasium-robotics'
+    kitchen model, whose joints 6 and 7 have other zeros and ranges), which it adopts. A slot of the other robot is a
+    named error, so the IK a plan is solved with is always the arm that executes it."""
     ik_tolerance_m: float = positive(0.002)
     ik_tolerance_deg: float = positive(1.0, hi=180)
     """A solution whose flange is further than this from the target is refused (UnreachableError)."""
