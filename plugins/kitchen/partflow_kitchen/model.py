@@ -40,9 +40,10 @@ CAMERAS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float],
 }
 """Camera name -> (position, look-at point (world metres), vertical field of view (degrees)): left of and above the
 robot, looking at the counter and the cabinets (the robot is hidden, so it occludes nothing); each sees all five
-handles over their whole motion, at least 15 px from the image border. Both stand left of the hinge cabinet: its left
-door and the microwave door swing open toward -x, so a camera on the right sees their backs at the end (a
-front-right camera at (0.5, -1.05, 2.6) kept 14 of 300 door points visible there, these keep 113 and 118).
+handles over their whole motion, at least 15 px from the image border. Both stand left of the hinge cabinet: the
+microwave door (and the hinge cabinet's left door, no longer a task) swing open toward -x, so a camera on the right
+sees their backs at the end (a front-right camera at (0.5, -1.05, 2.6) kept 14 of 300 left-door points visible
+there, these keep 113 and 118); the right door's handle (opening-door) stays in view of both over its swing.
 A camera must not sit inside a geom: the renderer culls back faces and shows nothing of it, while depth rays and
 physics meet it (the side wall ``wall2`` fills x -1.54..-1.40 for y -0.83..1.33)."""
 

@@ -3,8 +3,9 @@
 Goals and the threshold follow gymnasium-robotics 1.4.2 (``kitchen_env.OBS_ELEMENT_GOALS`` and ``BONUS_THRESH`` =
 0.3): a task succeeds once its joint is within :data:`SUCCESS_THRESHOLD` of the goal. Only the task's own joint is
 judged (gymnasium also reads the coupled light and burner joints, which follow through equality constraints). The
-hinge cabinet's goal in gymnasium opens the right door to 1.45 rad; the paper opens the left door, whose joint opens
-toward negative angles, so its goal is the mirror image, -1.45 rad.
+hinge cabinet's goal in gymnasium opens the *right* door (``right_hinge_cabinet``, qpos 21) to 1.45 rad while the left
+one stays shut, so opening-door is the right door, as the benchmark defines it. (The left door's handle is also out of
+the Panda's reach from the kitchen's base: 106 mm off head-on, see embodiments/panda/README.md.)
 """
 
 from __future__ import annotations
@@ -40,8 +41,8 @@ TASKS: dict[str, TaskSpec] = {spec.name: spec for spec in (
              "slide_site"),
     TaskSpec("turning-light-on", "turn on the light switch", "lightswitchroot", "oven_metal", "light_switch", -0.69,
              "light_site"),
-    TaskSpec("opening-door", "open the left door of the hinge cabinet", "hingeleftdoor", "M_hinge_metal",
-             "left_hinge_cabinet", -1.45, "hinge_site1"),
+    TaskSpec("opening-door", "open the right door of the hinge cabinet", "hingerightdoor", "M_hinge_metal",
+             "right_hinge_cabinet", 1.45, "hinge_site2"),
     TaskSpec("turning-knob", "turn the bottom burner knob", "knob 2", "oven_metal", "knob_Joint_2", -0.88,
              "knob2_site"),
     TaskSpec("opening-microwave", "open the microwave door", "microdoorroot", "micro_metal", "microwave", -0.75,
