@@ -14,7 +14,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 
 from partflow.end_effector import EndEffectorFacts, grasp_variants
-from partflow.errors import ConfigError, backend_label
+from partflow.errors import ConfigError, InputError, backend_label
 from partflow.execution import ExecutionProfile
 from partflow.robots import Host, RobotDriver, RobotSlot, Support, UnsupportedPairError
 from partflow.types import Grasp, Observation, PartMask, RGBDVideo, Tracks
@@ -297,6 +297,17 @@ class Scene(ABC):
     def oracle_future(self, camera: str, num_frames: int, **options: Any) -> RGBDVideo:
         """Ground-truth robot-less future rendered by the simulator, with ``part_poses`` filled (oracle generators)."""
         raise ConfigError(f"{type(self).__name__} cannot render an oracle future")
+
+
+def check_oracle_request(num_frames: object, options: Mapping[str, Any], known: tuple[str, ...]) -> int:
+    """What every :meth:`Scene.oracle_future` checks first: ``num_frames`` a positive integer (returned as an int)
+    and every option one of the scene's ``known`` ones; otherwise an InputError naming the bad value."""
+    if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)) or num_frames < 1:
+        raise InputError(f"num_frames must be a positive integer (future frames after frame 0), got {num_frames!r}")
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise InputError(f"unknown oracle_future option(s) {unknown}; valid options: {list(known)}")
+    return int(num_frames)
 
 
 class Suite(Backend):

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from partflow.errors import InputError
+from partflow.interfaces import check_oracle_request
 
 ORACLE_OPTIONS = ("spacing",)
 """Keyword options :func:`joint_drive` accepts (``spacing``: ``motion`` or ``uniform``; the same here, since the
@@ -24,14 +25,10 @@ SOURCE = "scripted joint drive"
 
 def check_options(num_frames: object, options: dict[str, Any]) -> int:
     """``num_frames`` as an int, after checking it and the options (InputError names the bad one)."""
-    if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)) or num_frames < 1:
-        raise InputError(f"num_frames must be a positive integer (future frames after frame 0), got {num_frames!r}")
-    unknown = sorted(set(options) - set(ORACLE_OPTIONS))
-    if unknown:
-        raise InputError(f"unknown oracle_future option(s) {unknown}; valid options: {list(ORACLE_OPTIONS)}")
+    n = check_oracle_request(num_frames, options, ORACLE_OPTIONS)
     if options.get("spacing", "motion") not in ("motion", "uniform"):
         raise InputError(f"spacing must be 'motion' or 'uniform', got {options['spacing']!r}")
-    return int(num_frames)
+    return n
 
 
 def joint_values(start: float, goal: float, num_frames: int) -> np.ndarray:

@@ -36,7 +36,7 @@ from metaworld.env_dict import ALL_V3_ENVIRONMENTS  # noqa: E402
 from metaworld.policies import ENV_POLICY_MAP  # noqa: E402
 
 from partflow.errors import ConfigError, InputError, PluginError, SceneClosedError  # noqa: E402
-from partflow.interfaces import Embodiment, Scene, Suite  # noqa: E402
+from partflow.interfaces import Embodiment, Scene, Suite, check_oracle_request  # noqa: E402
 from partflow.robots import Meeting, RobotDriver, RobotSlot, Simulator, Support, check_support  # noqa: E402
 from partflow.types import CameraIntrinsics, Observation, RGBDVideo  # noqa: E402
 from partflow_metaworld.host import MetaWorldHost  # noqa: E402
@@ -518,11 +518,7 @@ class MetaWorldScene(Scene):
         self._check_open()
         t_start = time.perf_counter()
         cid = self._camera_id(camera)
-        if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)) or num_frames < 1:
-            raise InputError(f"num_frames must be a positive integer (future frames after frame 0), got {num_frames!r}")
-        unknown = sorted(set(options) - set(ORACLE_OPTIONS))
-        if unknown:
-            raise InputError(f"unknown oracle_future option(s) {unknown}; valid options: {list(ORACLE_OPTIONS)}")
+        check_oracle_request(num_frames, options, ORACLE_OPTIONS)
         thr_m = float(options.get("motion_threshold_m", self.params.motion_threshold_m))
         thr_deg = float(options.get("motion_threshold_deg", self.params.motion_threshold_deg))
         horizon = options.get("horizon", self.max_steps)

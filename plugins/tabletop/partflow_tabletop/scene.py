@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from partflow.errors import ConfigError, InputError, SceneClosedError
-from partflow.interfaces import Embodiment, Scene
+from partflow.interfaces import Embodiment, Scene, check_oracle_request
 from partflow.robots import Meeting, RobotDriver, RobotSlot, SapienHost, Support
 from partflow.types import CameraIntrinsics, Observation, RGBDVideo
 from partflow_tabletop import judges
@@ -206,11 +206,7 @@ class TabletopScene(Scene):
         """The part moved along its scripted motion (no robot), rendered by the twin: frame 0 is now, frames 1..N
         are evenly spaced over the motion; ``part_poses`` holds the tracked body's world pose per frame."""
         self._camera(camera)
-        if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)) or num_frames < 1:
-            raise InputError(f"num_frames must be a positive integer (future frames after frame 0), got {num_frames!r}")
-        unknown = sorted(set(options) - set(ORACLE_OPTIONS))
-        if unknown:
-            raise InputError(f"unknown oracle_future option(s) {unknown}; valid options: {list(ORACLE_OPTIONS)}")
+        check_oracle_request(num_frames, options, ORACLE_OPTIONS)
         if options.get("spacing", "motion") not in ("motion", "uniform"):
             raise InputError(f"spacing must be 'motion' or 'uniform', got {options['spacing']!r}")
         t0 = time.perf_counter()
