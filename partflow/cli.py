@@ -195,11 +195,17 @@ def cmd_train_goal(args: argparse.Namespace) -> int:
     held = parse_seeds(args.holdout_seeds) if args.holdout_seeds else []
     if args.max_shift < 0:
         raise ConfigError(f"--max-shift must be 0 or more input pixels, got {args.max_shift}")
+    if not args.lr > 0:
+        raise ConfigError(f"--lr must be positive, got {args.lr}")
     log = train_goal(Path(args.data), Path(args.out), steps=args.steps, batch_size=args.batch_size,
-                     max_shift=args.max_shift, holdout_seeds=held,
-                     progress=not args.no_progress)
+                     max_shift=args.max_shift, holdout_seeds=held, lr=args.lr,
+                     init=Path(args.init) if args.init else None, progress=not args.no_progress)
     out = Path(args.out)
     held_text = f"; held-out median final-position error (cm): {log['holdout']}" if "holdout" in log else ""
+    if log.get("initialised_from"):
+        init = log["initialised_from"]
+        held_text += (f"; initialised from {init['path']} (sha256 {init['sha256'][:12]}, new tasks: "
+                      f"{', '.join(init['tasks_new']) or 'none'})")
     print(f"trained the goal model for {log['steps']} steps on {log['clips']} clips ({log['wall_time_s']:.1f} s)"
           f"{held_text}. Outputs: {out}/model.safetensors, config.json, loss.png, train_log.json, checkpoint.json "
           f"(+ checkpoint-*.safetensors)"
@@ -403,15 +409,21 @@ def build_parser() -> argparse.ArgumentParser:
                                    "frame of a recorded clip, where the part ends up (its last centroid's pixel and "
                                    "height). Writes DIR/model.safetensors (EMA weights), DIR/config.json, DIR/loss.png, "
                                    "DIR/train_log.json and DIR/checkpoint.json + checkpoint-*.safetensors (running it "
-                                   "again resumes); with "
+                                   "again resumes, and a checkpoint to resume wins over --init); with "
                                    "--holdout-seeds, DIR/holdout.json compares its error on those clips with "
-                                   "retrieval's.")
+                                   "retrieval's. With --init, training starts from another goal model (fine-tuning: "
+                                   "every tensor of matching name and shape is copied, the embedding rows of tasks "
+                                   "it does not know start fresh).")
     p.add_argument("--data", required=True, help="dataset folder written by partflow record")
     p.add_argument("--out", required=True, help="output directory (the trained goal model)")
     p.add_argument("--steps", type=positive_int, default=2000, help="training steps (default 2000)")
     p.add_argument("--batch-size", type=positive_int, default=16, help="frames per step (default 16)")
     p.add_argument("--holdout-seeds", default="", help="seeds left out of training and measured, e.g. 115-119")
     p.add_argument("--max-shift", type=nonnegative_int, default=24, help="largest random shift of a frame, input pixels (24)")
+    p.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate (default 1e-3)")
+    p.add_argument("--init", default="", metavar="DIR",
+                   help="start from this trained goal model (e.g. checkpoints/metaworld-goal): its architecture, "
+                        "its matching weights; its path and sha256 go into config.json / train_log.json")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train_goal)
 

@@ -181,11 +181,16 @@ def _resume(path: Path, document: dict[str, Any], tensors: dict[str, torch.Tenso
 def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, batch_size: int = 16, lr: float = 1e-3,
                ema: float = 0.995, checkpoint_every: int = 100, max_shift: int = 24,
                holdout_seeds: Collection[int] = (), config: GoalConfig | None = None,
-               device: str | None = None, progress: bool = True) -> dict[str, Any]:
+               device: str | None = None, progress: bool = True, init: str | Path | None = None) -> dict[str, Any]:
     """Train the goal model on the clips under ``data_dir`` (minus ``holdout_seeds``) into ``out_dir``; resumes from
     ``out_dir/checkpoint.json`` when it holds a run of the same data and arguments (a checkpoint of another run is a
-    :class:`CheckpointError`). Returns the training log."""
-    config = dataclasses.replace(config) if config is not None else GoalConfig()  # the caller's stays as it was
+    :class:`CheckpointError`). With ``init`` (a goal-model folder), a fresh run starts from that model's matching
+    weights (:mod:`partflow_videomodel.goal_init`; its architecture and encoding unless ``config`` is given); a
+    checkpoint to resume takes precedence. Returns the training log."""
+    from partflow_videomodel.goal_init import init_config, initialise_from
+
+    fallback = init_config(init) if init is not None and config is None else GoalConfig()
+    config = dataclasses.replace(config) if config is not None else fallback  # the caller's stays as it was
     out_dir = Path(out_dir)
     refuse_legacy(out_dir)                    # before the data is read: an old pickle is never opened, and said so fast
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -210,6 +215,12 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
         net = GoalNet(config)
+    loaded = load_state(out_dir)
+    init_info: dict[str, Any] | None = None
+    if loaded is not None:
+        init_info = loaded[0].get("init")   # resume wins over --init: the run goes on from where it stopped
+    elif init is not None:
+        init_info = initialise_from(init, net)
     net.to(dev).train()
     ema_net = copy.deepcopy(net).eval()
     for p in ema_net.parameters():
@@ -221,7 +232,6 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
     args = json.loads(json.dumps(args))                    # as the checkpoint's JSON gives them back, to compare
     ckpt = out_dir / CHECKPOINT
     start, history, elapsed_before = 0, [], 0.0
-    loaded = load_state(out_dir)
     if loaded is not None:
         start, history, elapsed_before = _resume(ckpt, *loaded, args, _fingerprint(clips), net, ema_net, opt, rng)
 
@@ -229,7 +239,7 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
         opt_tensors, opt_json = optimizer_parts(opt.state_dict())
         save_state(out_dir, {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "step": step, "args": args,
                              "data": _fingerprint(clips), "optimizer": opt_json, "rng": rng.bit_generator.state,
-                             "history": history, "elapsed_s": elapsed},
+                             "history": history, "elapsed_s": elapsed, "init": init_info},
                    {**prefixed("net", net.state_dict()), **prefixed("ema", ema_net.state_dict()), **opt_tensors})
 
     bar = None
@@ -266,7 +276,8 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
                            "device": str(dev), "weights": "EMA", "wall_time_s": round(wall, 1),
                            "data_time_s": round(data_time, 1),
                            "parameters": sum(p.numel() for p in net.parameters()),
-                           "final_loss_mean50": float(np.mean(history[-50:])) if history else None}
+                           "final_loss_mean50": float(np.mean(history[-50:])) if history else None,
+                           "initialised_from": init_info}
     save_goal_model(out_dir, ema_net.cpu(), config,
                     {"training": log, "data": {"data_dir": str(data_dir), "clips": len(clips),
                                                "seeds": sorted({c.seed for c in clips})}})

@@ -1,0 +1,107 @@
+"""Fine-tuning a goal model from another (``partflow train-goal --init DIR``, ``partflow_videomodel.goal_init``):
+matching tensors are copied, the embedding rows of tasks the init model does not know start fresh, another
+architecture is a named ConfigError, the init model is recorded by path and sha256, and a resume wins over --init."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+
+import partflow_videomodel  # noqa: F401
+import pytest
+import torch
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from partflow_videomodel.goal import GoalConfig, GoalNet, load_goal_model, save_goal_model  # noqa: E402
+from partflow_videomodel.goal_init import initialise_from  # noqa: E402
+
+from partflow.errors import ConfigError  # noqa: E402
+
+SMALL = [8, 16, 16]
+
+
+def _saved(folder, tasks, channels=SMALL, seed=1):
+    """A goal model folder with random (not freshly initialised) weights."""
+    config = GoalConfig(task_names=list(tasks), sentences={t: f"do {t}" for t in tasks}, channels=list(channels),
+                        seed=seed)
+    torch.manual_seed(seed)
+    net = GoalNet(config)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(torch.randn_like(p))
+    save_goal_model(folder, net, config, {})
+    return folder
+
+
+def test_init_copies_matching_weights_and_starts_new_task_rows_fresh(tmp_path):
+    init = load_goal_model(_saved(tmp_path / "init", ["a", "b"])).net.state_dict()
+    torch.manual_seed(0)
+    net = GoalNet(GoalConfig(task_names=["b", "c"], channels=SMALL))
+    fresh = {k: v.clone() for k, v in net.state_dict().items()}
+    info = initialise_from(tmp_path / "init", net)
+    state = net.state_dict()
+    for name in ("stem.weight", "down.1.0.weight", "head.weight"):
+        assert not torch.equal(fresh[name], init[name])
+        assert torch.equal(state[name], init[name])
+    assert torch.equal(state["embed.weight"][0], init["embed.weight"][1])         # b: the init model's row
+    assert torch.equal(state["embed.weight"][1], fresh["embed.weight"][1])        # c: new, freshly initialised
+    assert info["tasks_kept"] == ["b"] and info["tasks_new"] == ["c"] and info["init_tasks"] == ["a", "b"]
+    digest = hashlib.sha256((tmp_path / "init" / "model.safetensors").read_bytes()).hexdigest()
+    assert info["sha256"] == digest and info["path"] == str(tmp_path / "init")
+
+
+def test_init_from_another_architecture_names_the_tensors_that_differ(tmp_path):
+    _saved(tmp_path / "wide", ["a"], channels=[8, 32, 16])
+    with pytest.raises(ConfigError, match=r"18 tensor\(s\) differ: .*down\.1\.0\.weight \(32, 8, 3, 3\) -> \(16, 8, 3, 3\)"):
+        initialise_from(tmp_path / "wide", GoalNet(GoalConfig(task_names=["a"], channels=SMALL)))
+    _saved(tmp_path / "deep", ["a"], channels=[8, 16, 16, 16])
+    with pytest.raises(ConfigError, match=r"down\.4\.0\.weight \(missing\)"):
+        initialise_from(tmp_path / "deep", GoalNet(GoalConfig(task_names=["a"], channels=[8, 16, 16, 16, 16])))
+    with pytest.raises(ConfigError, match="task_dims 8 -> 4"):
+        initialise_from(tmp_path / "wide", GoalNet(GoalConfig(task_names=["a"], channels=[8, 32, 16], task_dims=4)))
+
+
+@pytest.fixture(scope="module")
+def slide_clips(tmp_path_factory):
+    from partflow.dataset import record
+    from partflow.plugins import load_plugins
+
+    suite = load_plugins().registry.get("suite", "testscene").build({"width": 96, "height": 72})
+    root = tmp_path_factory.mktemp("slide")
+    record(suite, root, tasks=["slide"], cameras=["front"], seeds=[100, 101, 102], num_frames=4, progress=False)
+    suite.close()
+    return root
+
+
+def test_train_goal_from_init_records_it_and_a_resume_wins(slide_clips, tmp_path):
+    from partflow_videomodel.goal_train import train_goal
+
+    init_dir = _saved(tmp_path / "init", ["other"])
+    init = load_goal_model(init_dir).net.state_dict()
+    out = tmp_path / "tuned"
+    log = train_goal(slide_clips, out, steps=2, batch_size=2, checkpoint_every=1, init=init_dir, progress=False)
+    tuned = load_goal_model(out)
+    assert tuned.config.channels == SMALL and tuned.config.task_names == ["slide"]   # the init model's architecture
+    document = json.loads((out / "config.json").read_text())
+    recorded = document["training"]["initialised_from"]
+    assert recorded == log["initialised_from"] and recorded["tasks_new"] == ["slide"]
+    assert recorded["sha256"] == hashlib.sha256((init_dir / "model.safetensors").read_bytes()).hexdigest()
+    assert json.loads((out / "train_log.json").read_text())["initialised_from"] == recorded
+    # two small steps move the weights a little from the init model's, far less than a fresh start differs
+    scratch = GoalNet(tuned.config).state_dict()["down.1.0.weight"]
+    moved = (tuned.net.state_dict()["down.1.0.weight"] - init["down.1.0.weight"]).abs().max()
+    assert moved < 0.1 < (scratch - init["down.1.0.weight"]).abs().max()
+    early = json.loads((out / "train_log.json").read_text())["loss"]
+    again = train_goal(slide_clips, out, steps=4, batch_size=2, checkpoint_every=1, init=init_dir, progress=False)
+    full = json.loads((out / "train_log.json").read_text())
+    assert again["steps"] == 4 and full["loss"][:2] == early and full["initialised_from"] == recorded  # resumed
+
+
+def test_an_init_folder_that_is_no_goal_model_is_named_before_the_data_is_read(tmp_path):
+    from partflow_videomodel.checkpoint import MissingCheckpointError
+    from partflow_videomodel.goal_train import train_goal
+
+    with pytest.raises(MissingCheckpointError, match="nowhere is not a goal-model folder"):
+        train_goal(tmp_path / "no-data", tmp_path / "out", steps=1, init=tmp_path / "nowhere", progress=False)
