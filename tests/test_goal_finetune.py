@@ -87,6 +87,7 @@ def test_train_goal_from_init_records_it_and_a_resume_wins(slide_clips, tmp_path
     document = json.loads((out / "config.json").read_text())
     recorded = document["training"]["initialised_from"]
     assert recorded == log["initialised_from"] and recorded["tasks_new"] == ["slide"]
+    assert isinstance(recorded["height_shift_m"], float)                # the height map recentred on the data
     assert recorded["sha256"] == hashlib.sha256((init_dir / "model.safetensors").read_bytes()).hexdigest()
     assert json.loads((out / "train_log.json").read_text())["initialised_from"] == recorded
     # two small steps move the weights a little from the init model's, far less than a fresh start differs
@@ -105,3 +106,39 @@ def test_an_init_folder_that_is_no_goal_model_is_named_before_the_data_is_read(t
 
     with pytest.raises(MissingCheckpointError, match="nowhere is not a goal-model folder"):
         train_goal(tmp_path / "no-data", tmp_path / "out", steps=1, init=tmp_path / "nowhere", progress=False)
+
+
+def test_recentring_moves_the_mean_predicted_height_onto_the_targets():
+    from partflow_videomodel.goal import soft_readout
+    from partflow_videomodel.goal_init import recentre_height
+
+    torch.manual_seed(0)
+    net = GoalNet(GoalConfig(task_names=["a", "b"], channels=SMALL))
+    x, task = torch.rand(10, 5, 24, 32), torch.tensor([0, 1] * 5)
+    target = torch.full((10,), 2.1)
+    shift = recentre_height(net, x, task, target)
+    with torch.no_grad():
+        _, height, _ = soft_readout(net(x, task))
+    assert shift > 1.5 and float(height.mean()) == pytest.approx(2.1, abs=1e-5)
+
+
+def test_a_held_out_goal_behind_the_camera_is_counted_not_fatal():
+    import numpy as np
+    from partflow_videomodel.goal import GoalModel, soft_readout
+    from partflow_videomodel.goal_train import GoalClip, evaluate_goal
+
+    from partflow.types import CameraIntrinsics
+
+    k = CameraIntrinsics(fx=100.0, fy=100.0, cx=31.5, cy=23.5, width=64, height=48)
+    down = np.eye(4)
+    down[:3, :3] = np.diag([1.0, -1.0, -1.0])     # +z straight down from 1 m: a plane above 1 m lies behind
+    down[2, 3] = 1.0
+    config = GoalConfig(task_names=["a"], channels=SMALL)
+    net = GoalNet(config)
+    with torch.no_grad():
+        net.head.bias[1] += 5.0 - float(soft_readout(net(torch.zeros(1, 5, 24, 32), torch.tensor([0])))[1][0])
+    cents = np.zeros((3, 3))
+    clip = GoalClip("c.h5", "a", "do a", "top", 1, np.zeros((2, 5, 24, 32), np.float16), cents, np.zeros(2), k, down)
+    report = evaluate_goal(GoalModel(net, config), [clip], [clip], frames=(0, 1))
+    assert report["all"]["unplaced"] == 2 and report["all"]["goal"] is None
+    assert report["tasks"]["a"]["retrieval"] == 0.0                        # retrieval is measured all the same

@@ -70,3 +70,20 @@ def initialise_from(folder: str | Path, net: GoalNet) -> dict[str, Any]:
     return {"path": str(folder), "sha256": file_sha256(folder / WEIGHTS_FILE), "tensors_loaded": len(ours) - 1,
             "tasks_kept": kept, "tasks_new": [t for t in net.config.task_names if t not in kept],
             "init_tasks": list(init.config.task_names)}
+
+
+def recentre_height(net: GoalNet, x: torch.Tensor, task: torch.Tensor, height: torch.Tensor,
+                    sample: int = 64) -> float:
+    """Shift the height map's bias so that ``net``'s mean predicted goal height on ``sample`` evenly spaced examples
+    is the targets' mean; returns the shift (metres). Another suite's world stands at another height (Meta-World's
+    parts at 0-0.3 m, the kitchen's near 2 m): the bias would take thousands of steps to walk there, and until it does
+    the predicted height plane can lie behind the camera. The soft readout's height is the heatmap-weighted mean of
+    the height map, so one bias shift moves it exactly."""
+    from partflow_videomodel.goal import soft_readout
+
+    idx = torch.linspace(0, len(x) - 1, min(sample, len(x))).long()
+    with torch.no_grad():
+        _, predicted, _ = soft_readout(net(x[idx].float(), task[idx]))
+        shift = float((height[idx] - predicted).mean())
+        net.head.bias[1] += shift
+    return shift

@@ -187,7 +187,7 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
     :class:`CheckpointError`). With ``init`` (a goal-model folder), a fresh run starts from that model's matching
     weights (:mod:`partflow_videomodel.goal_init`; its architecture and encoding unless ``config`` is given); a
     checkpoint to resume takes precedence. Returns the training log."""
-    from partflow_videomodel.goal_init import init_config, initialise_from
+    from partflow_videomodel.goal_init import init_config, initialise_from, recentre_height
 
     fallback = init_config(init) if init is not None and config is None else GoalConfig()
     config = dataclasses.replace(config) if config is not None else fallback  # the caller's stays as it was
@@ -221,6 +221,7 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
         init_info = loaded[0].get("init")   # resume wins over --init: the run goes on from where it stopped
     elif init is not None:
         init_info = initialise_from(init, net)
+        init_info["height_shift_m"] = round(recentre_height(net, x_all, t_all, h_all), 4)
     net.to(dev).train()
     ema_net = copy.deepcopy(net).eval()
     for p in ema_net.parameters():
@@ -306,17 +307,26 @@ def evaluate_goal(model: GoalModel, test: list[GoalClip], reference: list[GoalCl
             with torch.inference_mode():
                 px, height, _ = soft_readout(model.net(x, torch.tensor([model.task_index(c.task)])))
             pixel = cell_to_pixel(px[0].numpy(), model.config)
-            pred = ray_plane_point(pixel, float(height[0]), c.intrinsics, c.world_from_camera)
-            row = rows.setdefault(c.task, {"goal": [], "retrieval": []})
-            row["goal"].append(float(np.linalg.norm(pred - truth)) * 100)
+            row = rows.setdefault(c.task, {"goal": [], "retrieval": [], "unplaced": []})
             if demos:
                 dist = [np.linalg.norm(r.centroids[0] - c.centroids[t]) for r in demos]
                 r = demos[int(np.nanargmin(dist))]
                 row["retrieval"].append(float(np.linalg.norm(r.centroids[-1] + c.centroids[t] - r.centroids[0] - truth))
                                         * 100)
+            try:
+                pred = ray_plane_point(pixel, float(height[0]), c.intrinsics, c.world_from_camera)
+            except ValueError:       # a height plane behind the camera: no 3D goal, counted, not in the medians
+                row["unplaced"].append(1.0)
+                continue
+            row["goal"].append(float(np.linalg.norm(pred - truth)) * 100)
     report: dict[str, Any] = {"frames": list(frames), "clips": len(test), "unit": "cm", "tasks": {}}
     for task, row in sorted(rows.items()):
-        report["tasks"][task] = {k: round(float(np.median(v)), 2) if v else None for k, v in row.items()}
-    every = {k: [v for row in rows.values() for v in row[k]] for k in ("goal", "retrieval")}
-    report["all"] = {k: round(float(np.median(v)), 2) if v else None for k, v in every.items()}
+        report["tasks"][task] = {k: round(float(np.median(row[k])), 2) if row[k] else None
+                                 for k in ("goal", "retrieval")}
+        if row["unplaced"]:
+            report["tasks"][task]["unplaced"] = len(row["unplaced"])
+    every = {k: [v for row in rows.values() for v in row[k]] for k in ("goal", "retrieval", "unplaced")}
+    report["all"] = {k: round(float(np.median(every[k])), 2) if every[k] else None for k in ("goal", "retrieval")}
+    if every["unplaced"]:
+        report["all"]["unplaced"] = len(every["unplaced"])
     return report
