@@ -62,6 +62,11 @@ class PlannerOptions:
     when the video carries masks, and cuts otherwise; 'cut' ends the plan at the last followable frame."""
     reach_budget_s: float = positive(4.0)
     """Time allowed for checking candidate grasps against the embodiment's reach before giving up."""
+    reach_accept_fraction: float = ranged(1.0, lo=0, lo_open=True, hi=1)
+    """The first candidate grasp whose trajectory the embodiment reaches over at least this fraction of its waypoints
+    is taken (1: only a wholly reachable one stops the search). Below 1, a part whose motion ends beyond reach (a
+    door opened past the arm's range) costs one candidate's check instead of the whole budget; the plan stops at its
+    last reachable waypoint and the closed loop replans from there."""
     max_step_rotation_deg: float = nonnegative(30.0, hi=180)
     """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
     fingers of the expert's video): the trajectory then carries the grasp point along the part, orientation fixed."""
@@ -233,12 +238,15 @@ class Planner:
         for grasp, initial in candidates[: opts.grasp_candidates]:
             if tried and time.perf_counter() > deadline:
                 break
+            if any(_near(initial, t[1][0]) for t in tried):
+                continue  # a near twin of a grasp already checked: its reach is the same (detectors rank clusters)
             trajectory = follow(initial, steps)
             result = self._check_reach(trajectory, reach)
             if grasp is not None and not np.allclose(grasp.pose, initial):  # a symmetric variant was chosen
                 grasp = grasp.moved_to(initial)
             tried.append((grasp, trajectory, result))
-            if result.complete:
+            if result.complete or (result.pregrasp_joints is not None
+                                   and result.reachable_waypoints >= opts.reach_accept_fraction * len(trajectory)):
                 break
         grasp, trajectory, result = max(tried, key=lambda t: (t[2].pregrasp_joints is not None,
                                                               t[2].reachable_waypoints))
@@ -420,3 +428,16 @@ class Planner:
         if not grasps:
             raise PlanningError("the grasp detector returned no grasp")
         return grasps
+
+
+NEAR_GRASP_M = 0.01
+NEAR_GRASP_DEG = 10.0
+"""Two candidate grasp poses closer than this in position and in each axis count as one for the reach check."""
+
+
+def _near(pose: np.ndarray, other: np.ndarray) -> bool:
+    """Whether two 4x4 gripper poses are near twins (see ``NEAR_GRASP_M``)."""
+    if np.linalg.norm(pose[:3, 3] - other[:3, 3]) > NEAR_GRASP_M:
+        return False
+    cos = np.clip(np.sum(pose[:3, :3] * other[:3, :3], axis=0), -1.0, 1.0)
+    return bool(np.all(np.rad2deg(np.arccos(cos)) <= NEAR_GRASP_DEG))

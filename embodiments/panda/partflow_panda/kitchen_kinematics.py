@@ -36,6 +36,13 @@ DLS_DAMPING = 0.05
 a start near a singularity does not throw the joints across their range."""
 MAX_STEP_RAD = 0.3
 """The largest joint change of one iteration (the linearisation holds only nearby)."""
+MIN_LIMIT_MARGIN = 0.05
+"""Fraction of a joint's range a cold answer keeps from each limit to count as roomy (see ``_preferred``)."""
+HOPELESS_AFTER = 30
+HOPELESS_COST_M = 0.05
+"""A start still this far off (metres, rotation weighted in) after ``HOPELESS_AFTER`` iterations is given up:
+converging starts are within millimetres by then (measured on the kitchen tasks' grasps), and unreachable poses are
+most of a plan's IK time otherwise."""
 REFINE_FRACTION = 0.05
 STALL_ITERATIONS = 15
 """A start whose best residual has not improved by 1 % in this many iterations is given up (a joint limit or a
@@ -91,7 +98,7 @@ class KitchenKinematics:
         q = np.clip(starts, self.lower, self.upper)
         best_q, best_cost = q.copy(), np.full(len(q), np.inf)
         since, active = np.zeros(len(q), dtype=int), np.ones(len(q), dtype=bool)
-        for _ in range(DLS_ITERATIONS):
+        for iteration in range(DLS_ITERATIONS):
             rows = np.flatnonzero(active)
             flange, axes, origins = self.chain.forward(q[rows])
             dp_vec = target[:3, 3] - flange[:, :3, 3]
@@ -103,18 +110,34 @@ class KitchenKinematics:
             best_q[rows[better]], best_cost[rows[better]] = q[rows[better]], cost[better]
             done = ((dp <= REFINE_FRACTION * tol_m) & (np.rad2deg(dr) <= REFINE_FRACTION * tol_deg)) | (
                 since[rows] >= STALL_ITERATIONS)
+            if iteration == HOPELESS_AFTER:  # far off by now: a start that converges has closed most of the gap
+                done |= best_cost[rows] > HOPELESS_COST_M
             active[rows[done]] = False
             if not active.any():
                 break
             keep = ~done
             jac = self.chain.jacobians(flange[keep], axes[keep], origins[keep])
             error = np.concatenate([dp_vec[keep], dr_vec[keep]], axis=1)
-            gram = jac @ jac.transpose(0, 2, 1) + DLS_DAMPING**2 * np.eye(6)
-            step = np.einsum("nji,nj->ni", jac, np.linalg.solve(gram, error[..., None])[..., 0])
+            step = self._limited_step(q[rows[keep]], jac, error)
             step *= np.minimum(1.0, MAX_STEP_RAD / np.maximum(np.abs(step).max(axis=1), 1e-12))[:, None]
             q[rows[keep]] = np.clip(q[rows[keep]] + step, self.lower, self.upper)
         residuals = np.array([pose_error(self.forward(b), target) for b in best_q])
         return best_q, residuals[:, 0], residuals[:, 1]
+
+    def _limited_step(self, q: np.ndarray, jac: np.ndarray, error: np.ndarray) -> np.ndarray:
+        """The damped least-squares step (N, 7) toward ``error``, with the joints held at a limit they would pass
+        taken out of the solve: clipping them instead stalls the solver there, though the other six joints could
+        still reach the pose (a warm start following the part's motion would fail to a cold restart's far branch)."""
+        free = np.ones_like(q)
+        for _ in range(2):  # a second pass: freeing joints can push others against theirs
+            masked = jac * free[:, None, :]
+            gram = masked @ masked.transpose(0, 2, 1) + DLS_DAMPING**2 * np.eye(6)
+            step = np.einsum("nji,nj->ni", masked, np.linalg.solve(gram, error[..., None])[..., 0])
+            blocked = ((q <= self.lower + 1e-9) & (step < 0)) | ((q >= self.upper - 1e-9) & (step > 0))
+            if not (blocked & (free > 0)).any():
+                break
+            free = np.where(blocked, 0.0, free)
+        return step * free
 
     def _starts(self) -> np.ndarray:
         starts = [np.clip(np.asarray(q), self.lower, self.upper) for q in REST_POSES]
@@ -134,7 +157,7 @@ class KitchenKinematics:
         q, dp, dr = self._from(target, self._starts())
         found = [s for s, e_p, e_r in zip(q, dp, dr, strict=True) if self._within(e_p, e_r)]
         if found:
-            return max(found, key=self.limit_margin)
+            return self._preferred(found)
         k = int(np.argmin(dp + np.deg2rad(dr) * ROTATION_WEIGHT))
         p = self.params
         raise UnreachableError(
@@ -157,6 +180,16 @@ class KitchenKinematics:
         if not solutions:
             return q[0]
         return min(solutions, key=lambda s: float(np.max(np.abs(s - current))))
+
+    def _preferred(self, found: list[np.ndarray]) -> np.ndarray:
+        """Of several cold answers, the one nearest the kitchen's home pose among those with a margin to every limit
+        (the arm starts each episode near home, so its transit is short and its posture the usual elbow-up one;
+        an answer pressed against a limit cannot follow the part's motion on); the largest margin if none has one."""
+        roomy = [q for q in found if self.limit_margin(q) >= MIN_LIMIT_MARGIN]
+        if not roomy:
+            return max(found, key=self.limit_margin)
+        home = np.asarray(km.HOME, dtype=np.float64)
+        return min(roomy, key=lambda q: float(np.linalg.norm(q - home)))
 
     def limit_margin(self, q: np.ndarray) -> float:
         """The smallest distance of any joint from its limits, as a fraction of its range."""
