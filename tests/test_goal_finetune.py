@@ -142,3 +142,30 @@ def test_a_held_out_goal_behind_the_camera_is_counted_not_fatal():
     report = evaluate_goal(GoalModel(net, config), [clip], [clip], frames=(0, 1))
     assert report["all"]["unplaced"] == 2 and report["all"]["goal"] is None
     assert report["tasks"]["a"]["retrieval"] == 0.0                        # retrieval is measured all the same
+
+
+def test_a_goal_that_cannot_be_placed_in_3d_leaves_the_demo_unbent(slide_clips, tmp_path):
+    import numpy as np
+    from partflow_videomodel.goal_train import train_goal
+
+    from partflow.plugins import load_plugins
+    from partflow.types import PartMask
+
+    out = tmp_path / "goal"
+    train_goal(slide_clips, out, steps=1, batch_size=2, config=GoalConfig(channels=SMALL), progress=False)
+    model = load_goal_model(out)
+    with torch.no_grad():
+        model.net.head.bias[1] += 100.0              # every goal 100 m up: its plane lies behind the camera
+    save_goal_model(out, model.net, model.config, {})
+    registry = load_plugins().registry
+    suite = registry.get("suite", "testscene").build({"width": 96, "height": 72})
+    scene = suite.make_scene("slide")
+    scene.reset(7)
+    obs = scene.observe("front")
+    part = PartMask(mask=np.isin(obs.segmentation, scene.part_ids()), source="test")
+    video = registry.get("video_generator", "goal-retrieval").build(
+        {"checkpoint": str(out), "data": str(slide_clips)}).generate(obs, scene.task, part)
+    scene.close()
+    suite.close()
+    assert video.info["goal_used"] is False and "behind the camera" in video.info["goal_unplaced"]
+    assert "goal_correction" not in video.info and len(video.rgb) > 1

@@ -4,7 +4,8 @@
 up, from the observation, its part mask and the task; then the retrieval generator
 (:class:`partflow_registration.retrieval.RetrievalGenerator`) takes the nearest recorded demo of the task and camera,
 moves it onto the part and bends its motion to end at the predicted goal (``retrieve(..., goal=...)``) when the
-model is sure of it (its heatmap's spread at most ``max_spread_px``; otherwise the aligned demo is left as it is).
+model is sure of it (its heatmap's spread at most ``max_spread_px``) and the goal can be placed in 3D (the camera
+ray through its pixel meets its height's plane in front of the camera); otherwise the aligned demo is left as it is.
 The frames are the demo's part splatted into the observation, as retrieval renders them; the video's ``info`` holds
 the retrieval's report and the goal prediction (pixel, height, 3D point, heatmap spread, whether it was used).
 Nothing here comes from the simulator.
@@ -59,14 +60,22 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
         except ValueError as exc:
             if isinstance(exc, PartflowError):
                 raise
-            raise InputError(f"goal-retrieval: the goal model's prediction cannot be placed in 3D: {exc}") from exc
+            # a part near the camera's own height (the kitchen's upper slide cabinet) puts the goal's height plane
+            # nearly along the rays: a prediction that misses it is no goal, and the demo is left unbent, as for an
+            # unsure one (not an error that ends the episode)
+            video = self.retriever.retrieve(observation, task, mask, goal=None)
+            info = {**video.info, "goal_used": False, "goal_unplaced": str(exc)}
+            return self._video(video, info)
         # a spread-out heatmap is a guess (measured on seeds 136-147: from frame 0 the pour goal is the same point
         # for every layout, and pick-place goals with a spread above 35 px miss the bowl by 13-47 cm)
         used = self.params.max_spread_px is None or goal.spread_px <= self.params.max_spread_px
         video = self.retriever.retrieve(observation, task, mask, goal=goal.point if used else None)
-        info: dict[str, Any] = {**video.info, "goal_pixel": goal.pixel.tolist(), "goal_height_m": goal.height,
-                                "goal_point": goal.point.tolist(), "goal_spread_px": goal.spread_px,
-                                "goal_used": used}
+        info = {**video.info, "goal_pixel": goal.pixel.tolist(), "goal_height_m": goal.height,
+                "goal_point": goal.point.tolist(), "goal_spread_px": goal.spread_px, "goal_used": used}
+        return self._video(video, info)
+
+    @staticmethod
+    def _video(video: RGBDVideo, info: dict[str, Any]) -> RGBDVideo:
         return RGBDVideo(rgb=video.rgb, depth=video.depth, intrinsics=video.intrinsics,
                          world_from_camera=video.world_from_camera, masks=video.masks,
                          source=f"goal-retrieval ({video.source})", oracle=False, info=info)
