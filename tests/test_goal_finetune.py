@@ -169,3 +169,29 @@ def test_a_goal_that_cannot_be_placed_in_3d_leaves_the_demo_unbent(slide_clips, 
     suite.close()
     assert video.info["goal_used"] is False and "behind the camera" in video.info["goal_unplaced"]
     assert "goal_correction" not in video.info and len(video.rgb) > 1
+
+
+def test_max_goal_shift_leaves_the_demo_unbent_when_the_goal_is_far_from_its_end(slide_clips, tmp_path):
+    import numpy as np
+    from partflow_videomodel.goal_train import train_goal
+
+    from partflow.plugins import load_plugins
+    from partflow.types import PartMask
+
+    out = tmp_path / "goal"
+    train_goal(slide_clips, out, steps=1, batch_size=2, config=GoalConfig(channels=SMALL), progress=False)
+    registry = load_plugins().registry
+    suite = registry.get("suite", "testscene").build({"width": 96, "height": 72})
+    scene = suite.make_scene("slide")
+    scene.reset(7)
+    obs = scene.observe("front")
+    part = PartMask(mask=np.isin(obs.segmentation, scene.part_ids()), source="test")
+    videos = {m: registry.get("video_generator", "goal-retrieval").build(
+        {"checkpoint": str(out), "data": str(slide_clips), "max_goal_shift_m": m}).generate(obs, scene.task, part)
+        for m in (0.0, 100.0)}
+    scene.close()
+    suite.close()
+    near, far = videos[100.0].info, videos[0.0].info
+    assert near["goal_shift_m"] == far["goal_shift_m"] > 0
+    assert near["goal_used"] and "goal_correction" in near
+    assert not far["goal_used"] and "goal_correction" not in far

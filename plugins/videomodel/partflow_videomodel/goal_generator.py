@@ -69,9 +69,18 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
         # a spread-out heatmap is a guess (measured on seeds 136-147: from frame 0 the pour goal is the same point
         # for every layout, and pick-place goals with a spread above 35 px miss the bowl by 13-47 cm)
         used = self.params.max_spread_px is None or goal.spread_px <= self.params.max_spread_px
-        video = self.retriever.retrieve(observation, task, mask, goal=goal.point if used else None)
+        extra: dict[str, Any] = {}
+        if used and self.params.max_goal_shift_m is not None:
+            unbent = self.retriever.retrieve(observation, task, mask, goal=None)
+            shift = goal_shift(unbent, goal.point)
+            extra["goal_shift_m"] = shift
+            if not shift <= self.params.max_goal_shift_m:         # NaN (no end points) is no check passed either
+                used = False
+                video = unbent
+        if used or not extra:
+            video = self.retriever.retrieve(observation, task, mask, goal=goal.point if used else None)
         info = {**video.info, "goal_pixel": goal.pixel.tolist(), "goal_height_m": goal.height,
-                "goal_point": goal.point.tolist(), "goal_spread_px": goal.spread_px, "goal_used": used}
+                "goal_point": goal.point.tolist(), "goal_spread_px": goal.spread_px, "goal_used": used, **extra}
         return self._video(video, info)
 
     @staticmethod
@@ -79,3 +88,15 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
         return RGBDVideo(rgb=video.rgb, depth=video.depth, intrinsics=video.intrinsics,
                          world_from_camera=video.world_from_camera, masks=video.masks,
                          source=f"goal-retrieval ({video.source})", oracle=False, info=info)
+
+
+def goal_shift(video: RGBDVideo, goal: Any) -> float:
+    """Distance (m) from ``goal`` to the centroid of the part's points in ``video``'s last frame (NaN without any)."""
+    import numpy as np
+
+    from partflow.geometry.camera import depth_to_points
+
+    points = depth_to_points(video.depth[-1], video.intrinsics, video.world_from_camera, mask=video.masks[-1])
+    if not len(points):
+        return float("nan")
+    return float(np.linalg.norm(points.mean(axis=0) - np.asarray(goal, dtype=np.float64)))

@@ -127,6 +127,11 @@ class GoalRetrievalGeneratorParams:
     """Bend the demo onto the goal only when the goal heatmap's spread (full-resolution pixels) is at most this; a
     less sure prediction leaves the aligned demo's own motion (0: never bend; None, the default: always bend, as on
     Meta-World)."""
+    max_goal_shift_m: float | None = nonnegative(None)
+    """Bend the demo onto the goal only when the goal lies at most this far (metres) from the unbent demo's own last
+    part centroid (None, the default: no such check). Where every scene is the same model in the same place (the
+    kitchen), the retrieved demo already ends near the goal, and a prediction far from it is a miss (a part near the
+    camera's height, whose goal plane runs nearly along the rays)."""
     align: Literal["yaw", "translation"] = "translation"
     """How the retrieved demo is moved onto the current part (the retrieval generator's ``align``)."""
     scene_goal: bool = False
