@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from partflow_kitchen.model import CAMERAS as CAMERA_POSES  # noqa: E402
 from partflow_kitchen.model import apply_joint_couplings  # noqa: E402
-from partflow_kitchen.params import CAMERAS, KitchenParams  # noqa: E402
+from partflow_kitchen.params import CAMERAS, KNOWN_CAMERAS, KitchenParams  # noqa: E402
 from partflow_kitchen.suite import KITCHEN_FRANKA, KitchenScene, KitchenSuite  # noqa: E402
 from partflow_kitchen.tasks import SUCCESS_THRESHOLD, TASKS  # noqa: E402
 
@@ -53,7 +53,7 @@ def test_the_paper_tasks_cameras_and_the_adopt_support(suite):
     assert suite.tasks == PAPER_TASKS
     assert suite.robot_support() == Support(Simulator.MUJOCO, Meeting.ADOPT, "kitchen-franka") == KITCHEN_FRANKA
     assert KitchenSuite.offers == (KITCHEN_FRANKA,)
-    assert set(CAMERA_POSES) == set(CAMERAS)
+    assert set(CAMERA_POSES) == set(KNOWN_CAMERAS) and set(CAMERAS) < set(KNOWN_CAMERAS)
     with pytest.raises(ConfigError, match="sliding-door"):
         suite.make_scene("sliding-dor")
 
@@ -72,7 +72,7 @@ def test_handle_part_lookup(scenes, task):
     # the handle geoms surround the model's own handle site
     site = scene.data.site_xpos[model.site(spec.site).id]
     assert np.linalg.norm(scene.data.geom_xpos[part].mean(axis=0) - site) < 0.1
-    for camera in CAMERAS:
+    for camera in KNOWN_CAMERAS:
         obs = scene.observe(camera)
         mask = np.isin(obs.segmentation, part)
         assert mask.sum() >= 20, f"{task}: handle hardly visible from {camera}"
@@ -103,7 +103,7 @@ def test_render_is_seeded_deterministic_and_never_shows_the_robot(scenes):
     assert not np.array_equal(view_a, obs_a.rgb)
 
 
-@pytest.mark.parametrize("camera", CAMERAS)
+@pytest.mark.parametrize("camera", KNOWN_CAMERAS)
 def test_camera_model_matches_rays(scenes, camera):
     """Depth, intrinsics and extrinsics agree with a ray cast (which also meets a geom the camera would sit inside,
     one the renderer shows nothing of)."""
@@ -190,19 +190,26 @@ def test_params_are_checked():
         KitchenParams(max_steps=0)
 
 
-def test_record_writes_a_scripted_clip_and_refuses_eval_seeds(suite, tmp_path):
+def test_record_refuses_eval_seeds():
     with pytest.raises(ConfigError, match="evaluation seeds"):
         check_seeds("kitchen", [24, 100])
-    summary = record(suite, tmp_path, tasks=["sliding-door"], cameras=["left"], seeds=[100], num_frames=3,
+
+
+@pytest.mark.parametrize("task", PAPER_TASKS)
+def test_record_writes_a_scripted_clip_that_moves_the_part_to_success(suite, tmp_path, task):
+    summary = record(suite, tmp_path, tasks=[task], cameras=["left"], seeds=[100], num_frames=3,
                      suite_name="kitchen", progress=False)
-    assert len(summary.recorded) == 1 and not summary.failed
+    assert len(summary.recorded) == 1 and not summary.failed  # a clip whose expert fails is not written
     (path,) = list_clips(tmp_path)
     clip = read_clip(path)
-    assert (clip.suite, clip.task, clip.camera, clip.seed, clip.num_frames) == ("kitchen", "sliding-door",
-                                                                               "left", 100, 4)
+    assert (clip.suite, clip.task, clip.camera, clip.seed, clip.num_frames) == ("kitchen", task, "left", 100, 4)
     assert clip.oracle and "scripted" in clip.source
     assert clip.masks.sum(axis=(1, 2)).min() > 0
-    assert np.linalg.norm(clip.part_poses[-1][:3, 3] - clip.part_poses[0][:3, 3]) > 0.3  # slid 0.37 m
+    moved_m = np.linalg.norm(clip.part_poses[-1][:3, 3] - clip.part_poses[0][:3, 3])
+    turned_deg = _rotation_deg(clip.part_poses[0], clip.part_poses[-1])
+    assert moved_m > 0.05 or turned_deg > 20, (moved_m, turned_deg)
+    if task == "sliding-door":
+        assert moved_m > 0.3  # slid 0.37 m
 
 
 def test_the_oracle_moves_coupled_joints_along(scenes):

@@ -37,6 +37,7 @@ HIDDEN_GROUP = 5
 CAMERAS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], float]] = {
     "front-left": ((-1.4, -1.05, 2.6), (-0.42, 0.55, 2.1), 52.0),
     "left": ((-1.32, -0.75, 2.5), (-0.45, 0.5, 2.15), 60.0),
+    "front": ((-0.75, -1.1, 2.65), (-0.4, 0.55, 2.1), 52.0),
 }
 """Camera name -> (position, look-at point (world metres), vertical field of view (degrees)): left of and above the
 robot, looking at the counter and the cabinets (the robot is hidden, so it occludes nothing); each sees all five
@@ -45,7 +46,10 @@ microwave door (and the hinge cabinet's left door, no longer a task) swing open 
 sees their backs at the end (a front-right camera at (0.5, -1.05, 2.6) kept 14 of 300 left-door points visible
 there, these keep 113 and 118); the right door's handle (opening-door) stays in view of both over its swing.
 A camera must not sit inside a geom: the renderer culls back faces and shows nothing of it, while depth rays and
-physics meet it (the side wall ``wall2`` fills x -1.54..-1.40 for y -0.83..1.33)."""
+physics meet it (the side wall ``wall2`` fills x -1.54..-1.40 for y -0.83..1.33). ``front`` (not a default camera)
+stands in front of the counter's middle: it sees the right door's handle face-on over its whole swing (347-537 mask
+px), where ``left`` sees it turn away; measured on seeds 25-26 with the oracles, the door then succeeds from it and
+the microwave does not (the detector's best grasp there takes the handle's top end from above)."""
 
 
 def model_path() -> Path:

@@ -8,7 +8,9 @@ from partflow.errors import ConfigError
 from partflow.params import check_fields, count, ranged
 
 CAMERAS: tuple[str, ...] = ("front-left", "left")
-"""The suite's two free cameras (defined in :mod:`partflow_kitchen.model`); each sees the five tasks' handles."""
+"""The suite's two default free cameras (defined in :mod:`partflow_kitchen.model`); each sees the five tasks' handles."""
+KNOWN_CAMERAS: tuple[str, ...] = (*CAMERAS, "front")
+"""Every camera the model defines (``cameras`` may name any of them)."""
 
 MIN_IMAGE_SIZE = 16
 MAX_IMAGE_SIZE = 2048
@@ -46,6 +48,6 @@ class KitchenParams:
         if isinstance(self.cameras, str):  # a bare name would be read letter by letter
             raise ValueError(f"cameras must be a list of camera names, e.g. [{self.cameras!r}], got {self.cameras!r}")
         self.cameras = tuple(self.cameras)
-        unknown = [c for c in self.cameras if c not in CAMERAS]
+        unknown = [c for c in self.cameras if c not in KNOWN_CAMERAS]
         if not self.cameras or unknown or len(set(self.cameras)) != len(self.cameras):
-            raise ConfigError(f"cameras must name distinct kitchen cameras of {list(CAMERAS)}, got {list(self.cameras)}")
+            raise ConfigError(f"cameras must name distinct kitchen cameras of {list(KNOWN_CAMERAS)}, got {list(self.cameras)}")

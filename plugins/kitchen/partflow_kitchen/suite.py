@@ -29,7 +29,7 @@ from partflow.types import CameraIntrinsics, Observation, RGBDVideo
 from partflow_kitchen import model as kitchen_model
 from partflow_kitchen import oracle
 from partflow_kitchen.host import KitchenHost
-from partflow_kitchen.params import CAMERAS, KitchenParams
+from partflow_kitchen.params import KNOWN_CAMERAS, KitchenParams
 from partflow_kitchen.render import KitchenRenderer
 from partflow_kitchen.tasks import SUCCESS_THRESHOLD, TASKS, TaskSpec
 
@@ -87,7 +87,7 @@ class KitchenScene(Scene):
         model = kitchen_model.build_model(params.width, params.height)
         self._robot_geoms = kitchen_model.hide_robot(model)
         self._parts = kitchen_model.find_parts(model, spec)
-        self._cam_ids = {name: model.camera(name).id for name in CAMERAS}
+        self._cam_ids = {name: model.camera(name).id for name in KNOWN_CAMERAS}
         self._arm_qpos = np.array([model.jnt_qposadr[model.joint(j).id] for j in kitchen_model.ARM_JOINTS])
         self._arm_range = np.array([model.jnt_range[model.joint(j).id] for j in kitchen_model.ARM_JOINTS])
         data = mujoco.MjData(model)
@@ -139,7 +139,7 @@ class KitchenScene(Scene):
 
     @property
     def all_cameras(self) -> tuple[str, ...]:
-        """Both suite cameras, whichever are the defaults."""
+        """Every camera the kitchen model defines, whichever are the defaults."""
         return tuple(self._cam_ids)
 
     @property
