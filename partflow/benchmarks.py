@@ -15,7 +15,7 @@ from partflow.config import atomic_write_text
 from partflow.evaluation import ordered_tasks, summarise
 from partflow.formatting import number, percent
 from partflow.labels import configured_hybrids
-from partflow.references import REFERENCES_BY_SUITE
+from partflow.references import REFERENCES_BY_SUITE, REPORTED_SEPARATELY
 from partflow.registry import BackendRegistry
 from partflow.results import check_records, load_results, run_labels
 
@@ -42,23 +42,28 @@ def render(results_dir: Path, out: Path, registry: BackendRegistry | None = None
         data = {**data, "episodes": checked.episodes}
         if "hybrids" not in data and registry is not None:
             data["hybrids"] = configured_hybrids(data.get("config") or {}, registry)
-        by_suite.setdefault(data.get("suite", "?"), []).append((run.name, data, summarise(data["episodes"])))
+        suite = data.get("suite", "?")
+        summary = summarise(data["episodes"], REPORTED_SEPARATELY.get(suite, ()))
+        by_suite.setdefault(suite, []).append((run.name, data, summary))
     lines = [HEADER.format(results=results_dir, out=out)]
     if not runs:
         lines.append("No results yet.\n")
     for suite, entries in by_suite.items():
         refs = REFERENCES_BY_SUITE.get(suite, {})
         tasks = ordered_tasks({t for _, _, s in entries for t in s["per_task"]}, refs)
-        lines += [f"## {suite}", "", "| run | episodes (per task-camera) | " + " | ".join(tasks) + " | overall |",
-                  "|" + "---|" * (len(tasks) + 3)]
+        separate = REPORTED_SEPARATELY.get(suite, ())
+        without = f" overall without {', '.join(separate)} |" if separate else ""
+        lines += [f"## {suite}", "", "| run | episodes (per task-camera) | " + " | ".join(tasks) + " | overall |"
+                  + without, "|" + "---|" * (len(tasks) + 3 + bool(separate))]
         for name, data, s in entries:
             oracle = run_labels(data)
             cells = [f"{s['per_task'][t]:.1f}" if t in s["per_task"] else "-" for t in tasks]
             per_cell = Counter((e["task"], e["camera"]) for e in data["episodes"]).values() or [0]
+            extra = f" **{number(s['overall_without'], 1)}** |" if separate else ""
             lines.append(f"| [{name}]({Path(results_dir, name, 'results.md')}){oracle} | {s['episodes']} "
                          f"({min(per_cell)}-{max(per_cell)}) | "
-                         + " | ".join(cells) + f" | **{s['overall']:.1f}** |")
-        lines += _reference_rows(refs, tasks, leading_cells=1)
+                         + " | ".join(cells) + f" | **{s['overall']:.1f}** |" + extra)
+        lines += _reference_rows(refs, tasks, leading_cells=1, without=bool(separate))
         lines += _embodiment_rows(suite, entries, tasks, refs)
         lines += _figures(Path(results_dir), suite)
         lines += ["", "Median seconds per plan by stage:", "", "| run | " + " | ".join(
@@ -94,13 +99,17 @@ def _embodiment_of(data: dict) -> tuple[str, str] | None:
     return (embodiment, simulator) if embodiment and simulator else None
 
 
-def _reference_rows(refs: dict[str, dict[str, float]], tasks: list[str], leading_cells: int) -> list[str]:
-    """The published rows, after ``leading_cells`` empty cells; a task or an overall a paper does not give is "-"."""
+def _reference_rows(refs: dict[str, dict[str, float]], tasks: list[str], leading_cells: int,
+                    without: bool = False) -> list[str]:
+    """The published rows, after ``leading_cells`` empty cells; a task or an overall a paper does not give is "-".
+    ``without``: a last column of the overall without the separately reported tasks."""
     out = []
     for ref_name, ref in refs.items():
         cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
         overall = f"{ref['overall']:.1f}" if "overall" in ref else "-"
-        out.append(f"| {ref_name} (published) | " + "- | " * leading_cells + " | ".join(cells) + f" | {overall} |")
+        extra = (f" {ref['overall_without']:.1f} |" if "overall_without" in ref else " - |") if without else ""
+        out.append(f"| {ref_name} (published) | " + "- | " * leading_cells + " | ".join(cells) + f" | {overall} |"
+                   + extra)
     return out
 
 

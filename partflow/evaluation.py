@@ -231,13 +231,16 @@ def sort_episodes(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
 # summaries and outputs
 
 
-def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+def summarise(episodes: list[dict[str, Any]], separate: Iterable[str] = ()) -> dict[str, Any]:
     """Success per task x camera, per task, overall (mean of task-camera rates), errored episodes (they count as no
-    success: a crash is not a success), and median stage timings per plan."""
+    success: a crash is not a success), and median stage timings per plan. With ``separate`` (tasks a published
+    protocol leaves out of its overall), also ``overall_without``: the overall of the other tasks' cells."""
     cells: dict[tuple[str, str], list[bool]] = {}
     for e in episodes:
         cells.setdefault((e["task"], e["camera"]), []).append(bool(e["success"]))
     rates = {k: 100.0 * sum(v) / len(v) for k, v in cells.items()}
+    left_out = sorted(set(separate) & {t for t, _ in cells})
+    kept = [r for (t, _), r in rates.items() if t not in left_out]
     tasks = sorted({t for t, _ in cells})
     cameras = sorted({c for _, c in cells})
     per_task = {t: statistics.fmean([rates[(t, c)] for c in cameras if (t, c) in rates]) for t in tasks}
@@ -257,6 +260,8 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "errors": sum(errors_per_task.values()),
         "errors_per_task": errors_per_task,
         "overall": statistics.fmean(rates.values()) if rates else 0.0,
+        "reported_separately": left_out,
+        "overall_without": statistics.fmean(kept) if left_out and kept else None,
         "per_task": per_task,
         "per_cell": {f"{t}/{c}": r for (t, c), r in sorted(rates.items())},
         "cameras": cameras,
@@ -280,9 +285,9 @@ def ordered_tasks(tasks: Iterable[str], refs: dict[str, dict[str, float]]) -> li
 def write_outputs(out_dir: Path, results: dict[str, Any]) -> None:
     """results.json (atomic), results.md, success.png and (when any failed) failures.png from the episode records."""
     from partflow.failures import plot_failures
-    from partflow.references import REFERENCES_BY_SUITE
+    from partflow.references import REFERENCES_BY_SUITE, REPORTED_SEPARATELY
 
-    summary = summarise(results["episodes"])
+    summary = summarise(results["episodes"], REPORTED_SEPARATELY.get(results.get("suite", ""), ()))
     results = {**results, "summary": summary}
     atomic_write_text(out_dir / "results.json", json.dumps(results, indent=1) + "\n")
     refs = REFERENCES_BY_SUITE.get(results.get("suite", ""), {})
@@ -307,6 +312,10 @@ def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict
     row = [f"{summary['per_task'][t]:.1f}" for t in tasks]
     lines.append(f"| **partflow ({label})** | " + " | ".join(row) + f" | **{summary['overall']:.1f}** | "
                  f"{summary.get('errors', 0)} |")
+    if summary.get("overall_without") is not None:
+        lines.append(f"| **overall without {', '.join(summary['reported_separately'])}** (the published protocol) | "
+                     + " | ".join("(left out)" if t in summary["reported_separately"] else "" for t in tasks)
+                     + f" | **{summary['overall_without']:.1f}** | |")
     for cam in cams:
         vals = [summary["per_cell"].get(f"{t}/{cam}") for t in tasks]
         cells = ["-" if v is None else f"{v:.1f}" for v in vals]
@@ -317,6 +326,8 @@ def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict
     for name, ref in refs.items():
         cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
         overall = f"{ref['overall']:.1f}" if "overall" in ref else "-"  # a paper may give per-task rates only
+        if "overall_without" in ref:
+            overall += f" ({ref['overall_without']:.1f} without {', '.join(summary['reported_separately']) or '-'})"
         lines.append(f"| {name} (published) | " + " | ".join(cells) + f" | {overall} | |")
     lines += ["", "Median seconds per plan, by stage: "
               + ", ".join(f"{k} {v:.3f}" for k, v in summary["median_stage_s"].items()),

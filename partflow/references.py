@@ -25,4 +25,25 @@ TABLETOP_REFERENCES: dict[str, dict[str, float]] = {
     "BC, paper Table IV, real world": {"open-drawer": 20.0, "pour": 0.0, "pick-place": 60.0},
 }
 
-REFERENCES_BY_SUITE = {"metaworld": METAWORLD_REFERENCES, "tabletop": TABLETOP_REFERENCES}
+KITCHEN_TASKS = ("sliding-door", "turning-light-on", "opening-door", "turning-knob", "opening-microwave")
+
+# The same paper, Table II (Franka Kitchen; mean over 25/50/100 demos per task and camera). Its overall leaves the
+# knob out, since VIP, Eureka and Ag2Manip give none: ``overall_without`` is that overall.
+# Table III (the ablation, on the same benchmark): its overall is over all five tasks.
+KITCHEN_REFERENCES: dict[str, dict[str, float]] = {
+    "BC-R3M, paper Table II": dict(zip(KITCHEN_TASKS, (82.5, 65.7, 34.0, 39.2, 34.8)), overall_without=54.3),
+    "Ag2Manip, paper Table II": {"sliding-door": 80.0, "turning-light-on": 70.0, "opening-door": 70.0,
+                                 "opening-microwave": 10.0, "overall_without": 57.5},
+    "paper Table II/III (full)": dict(zip(KITCHEN_TASKS, (82.0, 60.0, 90.5, 58.2, 76.1)), overall=73.4,
+                                      overall_without=77.2),
+    "paper Table III, w/o scene flow": dict(zip(KITCHEN_TASKS, (23.5, 6.0, 65.8, 58.2, 50.0)), overall=44.0),
+    "paper Table III, w/o scene flow & object motion pred.": dict(zip(KITCHEN_TASKS, (20.0, 6.0, 43.5, 40.5, 31.6)),
+                                                                  overall=28.3),
+}
+
+REFERENCES_BY_SUITE = {"metaworld": METAWORLD_REFERENCES, "tabletop": TABLETOP_REFERENCES,
+                       "kitchen": KITCHEN_REFERENCES}
+
+REPORTED_SEPARATELY: dict[str, tuple[str, ...]] = {"kitchen": ("turning-knob",)}
+"""Tasks a suite's published protocol leaves out of one overall (the kitchen's Table II: the knob); results show the
+overall both with them and without them."""

@@ -123,3 +123,25 @@ def test_failed_episodes_are_counted_by_how_they_ended(tmp_path):
     assert lines["stalled"].replace(" ", "") == "|stalled|1|1|2|"
     assert lines[ERROR].replace(" ", "") == f"|{ERROR.replace(' ', '')}|0|1|1|"
     assert (tmp_path / "failures.png").stat().st_size > 1000
+
+
+def test_the_kitchen_overall_leaves_the_knob_out_as_the_papers_table_ii_does(tmp_path):
+    import json
+
+    from partflow.evaluation import summarise
+
+    tasks = ("sliding-door", "turning-light-on", "opening-door", "turning-knob", "opening-microwave")
+    episodes = [{"task": t, "camera": c, "seed": s, "success": t != "turning-knob" and (t, c) != ("opening-door", "left"),
+                 "replans": 0, "steps": 10, "timings": {"grasp": 0.1}}
+                for t in tasks for c in ("front-left", "left") for s in (0, 1)]
+    summary = summarise(episodes, ("turning-knob",))
+    assert summary["overall"] == 70.0                         # 7 of the 10 task-camera cells succeed
+    assert summary["overall_without"] == 87.5                 # 7 of the 8 cells without the knob
+    assert summarise(episodes)["overall_without"] is None     # no protocol named: no second overall
+    run = tmp_path / "results" / "kitchen-oracle"
+    run.mkdir(parents=True)
+    (run / "results.json").write_text(json.dumps({"suite": "kitchen", "oracles": [], "episodes": episodes}))
+    text = render(tmp_path / "results", tmp_path / "BENCHMARKS.md")
+    assert "| overall | overall without turning-knob |" in text
+    assert "| **70.0** | **87.5** |" in text
+    assert "| paper Table II/III (full) (published) | - | 82.0 | 60.0 | 90.5 | 58.2 | 76.1 | 73.4 | 77.2 |" in text
