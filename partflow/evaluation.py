@@ -301,6 +301,8 @@ def write_outputs(out_dir: Path, results: dict[str, Any]) -> None:
 
 def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict[str, dict[str, float]],
                     label: str) -> str:
+    from partflow.references import REPORTED_SEPARATELY
+
     tasks = ordered_tasks(summary["per_task"], refs)
     cams = summary["cameras"]
     lines = [f"# {label}: {results.get('suite', '')} success rates (%){run_labels(results, 'ORACLE backends')}", "",
@@ -327,7 +329,8 @@ def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict
         cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
         overall = f"{ref['overall']:.1f}" if "overall" in ref else "-"  # a paper may give per-task rates only
         if "overall_without" in ref:
-            overall += f" ({ref['overall_without']:.1f} without {', '.join(summary['reported_separately']) or '-'})"
+            left_out = REPORTED_SEPARATELY.get(results.get("suite", ""), ())
+            overall += f" ({ref['overall_without']:.1f} without {', '.join(left_out)})"
         lines.append(f"| {name} (published) | " + " | ".join(cells) + f" | {overall} | |")
     lines += ["", "Median seconds per plan, by stage: "
               + ", ".join(f"{k} {v:.3f}" for k, v in summary["median_stage_s"].items()),
