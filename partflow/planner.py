@@ -70,10 +70,6 @@ class PlannerOptions:
     skip_near_twins: bool = False
     """Skip a candidate grasp within 1 cm and 10 deg of one already checked (a detector ranks clusters of near twins,
     whose reach is the same): fewer IK checks when the best-ranked cluster is out of reach."""
-    reach_grasp_first: bool = False
-    """Check the grasp pose itself first (one multi-start IK), then the pre-grasp stand-offs warm-started from its
-    answer: a grasp out of reach costs one cold solve instead of one per stand-off, and the approach stays on the
-    grasp's IK branch. Off: the pre-grasp is solved cold first (as the published rows were measured)."""
     max_step_rotation_deg: float = nonnegative(30.0, hi=180)
     """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
     fingers of the expert's video): the trajectory then carries the grasp point along the part, orientation fixed."""
@@ -373,17 +369,11 @@ class Planner:
         flange = reach.flange_trajectory(trajectory)
         preferred = reach.facts.approach_distance_m
         previous, chosen, error = None, 0.0, ""
-        seed = None
-        if self.options.reach_grasp_first:
-            try:
-                seed = reach.solve(flange[0])
-            except UnreachableError as exc:
-                return ReachResult([None] * len(trajectory), None, 0.0, 1, f"waypoint 0 of {len(trajectory)}: {exc}")
         for standoff in (preferred, preferred / 2, preferred / 4, 0.0) if preferred > 0 else (0.0,):
             pre = flange[0].copy()  # the pre-grasp comes first: an approach the arm cannot start is no better
             pre[:3, 3] -= standoff * trajectory[0][:3, 2]
             try:
-                previous, chosen = reach.solve(pre, seed), standoff  # near the edge of reach: a shorter stand-off
+                previous, chosen = reach.solve(pre), standoff  # near the edge of reach: a shorter stand-off
                 break
             except UnreachableError as exc:
                 error = f"pre-grasp {standoff:.2f} m back: {exc}"
