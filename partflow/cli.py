@@ -376,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "future (frames 0..N: RGB, depth, part masks, part poses, calibration), one HDF5 "
                                    "file each at DIR/<task>/<camera>/seed_NNNNN.h5, and DIR/manifest.json (format: "
                                    "docs/dataset.md). Running it again keeps valid clips and records only the rest. "
-                                   "The evaluation seeds (Meta-World 0-24, tabletop 0-19) are refused.")
+                                   "The evaluation seeds (Meta-World and kitchen 0-24, tabletop 0-19) are refused.")
     p.add_argument("--suite", required=True, help="suite backend, e.g. metaworld or testscene")
     p.add_argument("--set", action="append", default=[], metavar="suite.KEY=VALUE",
                    help="override a suite parameter (repeatable), e.g. --set suite.width=640")

@@ -170,3 +170,40 @@ def test_a_plan_stops_at_its_last_reachable_waypoint(registry):
     assert short.reach.reachable_waypoints == n == len(short.part_poses) and short.reach.complete
     assert np.linalg.norm(short.trajectory[-1][:3, 3] - short.trajectory[0][:3, 3]) <= 0.085
     assert any("the plan stops at waypoint" in note for note in short.evidence.notes)
+
+
+def _candidates_checked(options: PlannerOptions, candidates, steps) -> tuple[int, object]:
+    """How many of ``candidates`` the reach search checks for an arm that follows 8.5 cm, and the chosen result."""
+    from partflow.geometry.trajectory import apply_motion
+    from partflow.reach import Reach
+
+    arm = _ShortReach(0.085)
+    planner = Planner(None, None, None, None, arm, options=options)
+    checked = []
+    original = planner._check_reach
+    planner._check_reach = lambda trajectory, reach: checked.append(trajectory[0]) or original(trajectory, reach)
+    _, _, result = planner._best_reachable(candidates, steps, apply_motion, Reach(arm))
+    return len(checked), result
+
+
+def test_reach_search_accepts_a_partly_reachable_grasp_and_skips_near_twins():
+    """Every candidate's 4-frame, 12 cm slide leaves an 8.5 cm reach after 3 of its 5 waypoints: by default each is
+    checked for a wholly reachable one; reach_accept_fraction 0.6 takes the first; skip_near_twins checks one of
+    two grasps 5 mm apart with the same axes (and both of two grasps turned 90 deg apart)."""
+    step = np.eye(4)
+    step[0, 3] = 0.03
+    steps = [step] * 4
+    base = np.eye(4)
+    twin = base.copy()
+    twin[1, 3] = 0.005
+    turned = base.copy()
+    turned[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    far = base.copy()
+    far[2, 3] = 0.2
+    candidates = [(None, base), (None, twin), (None, turned), (None, far)]
+    count, result = _candidates_checked(PlannerOptions(), candidates, steps)
+    assert count == 4 and result.reachable_waypoints == 3 and not result.complete
+    count, result = _candidates_checked(PlannerOptions(reach_accept_fraction=0.6), candidates, steps)
+    assert count == 1 and result.reachable_waypoints == 3
+    count, _ = _candidates_checked(PlannerOptions(skip_near_twins=True), candidates, steps)
+    assert count == 3  # the twin is skipped; the turned grasp and the far one are not
