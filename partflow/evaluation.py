@@ -239,7 +239,7 @@ def summarise(episodes: list[dict[str, Any]], separate: Iterable[str] = ()) -> d
     for e in episodes:
         cells.setdefault((e["task"], e["camera"]), []).append(bool(e["success"]))
     rates = {k: 100.0 * sum(v) / len(v) for k, v in cells.items()}
-    left_out = sorted(set(separate) & {t for t, _ in cells})
+    left_out = sorted(set(separate))  # a run may leave them out itself: its overall is then this one
     kept = [r for (t, _), r in rates.items() if t not in left_out]
     tasks = sorted({t for t, _ in cells})
     cameras = sorted({c for _, c in cells})
@@ -262,6 +262,7 @@ def summarise(episodes: list[dict[str, Any]], separate: Iterable[str] = ()) -> d
         "overall": statistics.fmean(rates.values()) if rates else 0.0,
         "reported_separately": left_out,
         "overall_without": statistics.fmean(kept) if left_out and kept else None,
+        "ran_separately_reported": sorted(set(left_out) & {t for t, _ in cells}),
         "per_task": per_task,
         "per_cell": {f"{t}/{c}": r for (t, c), r in sorted(rates.items())},
         "cameras": cameras,
@@ -315,8 +316,9 @@ def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict
     lines.append(f"| **partflow ({label})** | " + " | ".join(row) + f" | **{summary['overall']:.1f}** | "
                  f"{summary.get('errors', 0)} |")
     if summary.get("overall_without") is not None:
-        lines.append(f"| **overall without {', '.join(summary['reported_separately'])}** (the published protocol) | "
-                     + " | ".join("(left out)" if t in summary["reported_separately"] else "" for t in tasks)
+        ran = "" if summary.get("ran_separately_reported") else " (not run)"
+        lines.append(f"| **overall without {', '.join(summary['reported_separately'])}**{ran} (the published "
+                     "protocol) | " + " | ".join("(left out)" if t in summary["reported_separately"] else "" for t in tasks)
                      + f" | **{summary['overall_without']:.1f}** | |")
     for cam in cams:
         vals = [summary["per_cell"].get(f"{t}/{cam}") for t in tasks]
