@@ -284,3 +284,27 @@ def test_batched_chain_matches_mujoco_fk(adopted):
     flanges, _, _ = kinematics.chain.forward(joints)
     for q, flange in zip(joints, flanges, strict=True):
         assert np.allclose(flange, panda.forward_kinematics(q), atol=1e-9)
+
+
+def test_ik_step_frees_the_redundant_joints_from_a_limit(adopted):
+    """At a joint limit the DLS step leaves that joint out and solves with the other six, so one linearised step
+    achieves more of the wanted motion than the plain step clipped at the limit (which assumed the stuck joint moves),
+    and the stuck joint does not move past its limit."""
+    panda, _, driver = adopted
+    kinematics = panda.kitchen_kinematics
+    low, high = driver.joint_limits()
+    rng = np.random.default_rng(11)
+    gains = []
+    for _ in range(10):
+        q = rng.uniform(low + 0.2 * (high - low), high - 0.2 * (high - low))
+        k = int(rng.integers(0, 7))
+        q[k] = high[k]
+        flange, axes, origins = kinematics.chain.forward(q[None])
+        jac = kinematics.chain.jacobians(flange, axes, origins)
+        wanted = 0.02 * jac[0, :, k] / np.linalg.norm(jac[0, :3, k])  # a motion the stuck joint alone would give
+        limited = kinematics._limited_step(q[None], jac, wanted[None])[0]
+        plain = np.linalg.lstsq(jac[0], wanted, rcond=None)[0]
+        clipped = np.clip(q + plain, low, high) - q
+        assert limited[k] == 0.0
+        gains.append(np.linalg.norm(jac[0] @ clipped - wanted) - np.linalg.norm(jac[0] @ limited - wanted))
+    assert np.median(gains) > 0, gains
