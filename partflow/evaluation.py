@@ -262,7 +262,6 @@ def summarise(episodes: list[dict[str, Any]], separate: Iterable[str] = ()) -> d
         "overall": statistics.fmean(rates.values()) if rates else 0.0,
         "reported_separately": left_out,
         "overall_without": statistics.fmean(kept) if left_out and kept else None,
-        "ran_separately_reported": sorted(set(left_out) & {t for t, _ in cells}),
         "per_task": per_task,
         "per_cell": {f"{t}/{c}": r for (t, c), r in sorted(rates.items())},
         "cameras": cameras,
@@ -302,8 +301,6 @@ def write_outputs(out_dir: Path, results: dict[str, Any]) -> None:
 
 def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict[str, dict[str, float]],
                     label: str) -> str:
-    from partflow.references import REPORTED_SEPARATELY
-
     tasks = ordered_tasks(summary["per_task"], refs)
     cams = summary["cameras"]
     lines = [f"# {label}: {results.get('suite', '')} success rates (%){run_labels(results, 'ORACLE backends')}", "",
@@ -316,7 +313,7 @@ def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict
     lines.append(f"| **partflow ({label})** | " + " | ".join(row) + f" | **{summary['overall']:.1f}** | "
                  f"{summary.get('errors', 0)} |")
     if summary.get("overall_without") is not None:
-        ran = "" if summary.get("ran_separately_reported") else " (not run)"
+        ran = "" if any(t in summary["per_task"] for t in summary["reported_separately"]) else " (not run)"
         lines.append(f"| **overall without {', '.join(summary['reported_separately'])}**{ran} (the published "
                      "protocol) | " + " | ".join("(left out)" if t in summary["reported_separately"] else "" for t in tasks)
                      + f" | **{summary['overall_without']:.1f}** | |")
@@ -331,8 +328,7 @@ def render_markdown(results: dict[str, Any], summary: dict[str, Any], refs: dict
         cells = [f"{ref[t]:.1f}" if t in ref else "-" for t in tasks]
         overall = f"{ref['overall']:.1f}" if "overall" in ref else "-"  # a paper may give per-task rates only
         if "overall_without" in ref:
-            left_out = REPORTED_SEPARATELY.get(results.get("suite", ""), ())
-            overall += f" ({ref['overall_without']:.1f} without {', '.join(left_out)})"
+            overall += f" ({ref['overall_without']:.1f} without {', '.join(summary['reported_separately'])})"
         lines.append(f"| {name} (published) | " + " | ".join(cells) + f" | {overall} | |")
     lines += ["", "Median seconds per plan, by stage: "
               + ", ".join(f"{k} {v:.3f}" for k, v in summary["median_stage_s"].items()),
