@@ -43,6 +43,16 @@ class UnreachableError(PlanningError):
     """An embodiment cannot reach a requested pose (inverse kinematics failed): a planning outcome."""
 
 
+class LowConfidenceMaskError(PlanningError):
+    """A learned segmenter found no pixel of the part, or a mask it is not confident of (below its threshold): a
+    planning outcome, never a silent empty plan. ``confidence`` is the segmenter's score, ``threshold`` its bar."""
+
+    def __init__(self, message: str, confidence: float = 0.0, threshold: float = 0.0) -> None:
+        super().__init__(message)
+        self.confidence = float(confidence)
+        self.threshold = float(threshold)
+
+
 class DatasetError(PartflowError, ValueError):
     """A dataset or checkpoint file is missing, truncated, corrupt or does not match what reads it."""
 
@@ -102,3 +112,21 @@ class BackendConflictError(UnknownBackendError):
         example = f" (e.g. [{role}] name = \"{qualified[0]}\" or --set {role}.name={qualified[-1]})" if qualified else ""
         super().__init__(f"{role} '{name}' is registered by {len(self.providers)} distributions: "
                          f"{', '.join(self.providers)}; pick one as distribution:name{example}")
+
+
+class InputFileError(InputError):
+    """An observation or video file (``partflow plan --observation``, the ``recorded`` generator) is missing,
+    unreadable, or holds a field of the wrong name, dtype, shape or value. ``path`` and ``field`` name the culprit
+    (``field`` is ``""`` for the file as a whole); the message says how to fix it (docs/observation-files.md)."""
+
+    def __init__(self, path: str, field: str, problem: str) -> None:
+        self.path = str(path)
+        self.field = field
+        self.problem = problem
+        where = f"{self.path}: field '{field}'" if field else self.path
+        super().__init__(f"{where}: {problem}")
+
+
+class DepthUnitsError(InputFileError):
+    """A file's depth looks like millimetres (an integer image, or a median far beyond a tabletop's range); partflow
+    reads metres. The message says to divide by 1000."""
