@@ -70,6 +70,11 @@ class PlannerOptions:
     skip_near_twins: bool = False
     """Skip a candidate grasp within 1 cm and 10 deg of one already checked (a detector ranks clusters of near twins,
     whose reach is the same): fewer IK checks when the best-ranked cluster is out of reach."""
+    grasp_pose_first: bool = False
+    """Check that the arm reaches each candidate's grasp pose itself (IK from its own starts) before looking for a
+    pre-grasp stand-off: a grasp the arm cannot reach costs one IK solve instead of one per stand-off tried. The
+    branch the plan follows is unchanged (it still starts from the pre-grasp); a grasp reached only by a warm start
+    from its pre-grasp, not from the IK's own starts, is then rejected."""
     max_step_rotation_deg: float = nonnegative(30.0, hi=180)
     """A fitted rotation above this between two frames is not carried by the gripper (a ball spinning in the hidden
     fingers of the expert's video): the trajectory then carries the grasp point along the part, orientation fixed."""
@@ -367,9 +372,18 @@ class Planner:
         """IK for the pre-grasp and every waypoint's flange pose, each warm-started from the one before; the first
         unreachable waypoint ends the check (IK restarts on unreachable poses are the expensive case)."""
         flange = reach.flange_trajectory(trajectory)
+        at_grasp = None
+        if self.options.grasp_pose_first:
+            try:
+                at_grasp = reach.solve(flange[0])
+            except UnreachableError as exc:
+                return ReachResult([None] * len(trajectory), None, 0.0, 1, f"the grasp pose (checked first): {exc}")
         preferred = reach.facts.approach_distance_m
         previous, chosen, error = None, 0.0, ""
         for standoff in (preferred, preferred / 2, preferred / 4, 0.0) if preferred > 0 else (0.0,):
+            if standoff == 0.0 and at_grasp is not None:
+                previous, chosen = at_grasp, 0.0  # the same cold solve as the check above
+                break
             pre = flange[0].copy()  # the pre-grasp comes first: an approach the arm cannot start is no better
             pre[:3, 3] -= standoff * trajectory[0][:3, 2]
             try:

@@ -276,14 +276,21 @@ def test_handles_reachable_from_the_default_base(adopted):
 
 
 def test_batched_chain_matches_mujoco_fk(adopted):
-    """The IK's numpy chain (all starts at once) is the kitchen model's kinematics: it agrees with MuJoCo's FK."""
+    """The IK's arm-only chain is the kitchen model's kinematics: its FK agrees with MuJoCo's FK of the whole kitchen
+    model, and its Jacobian with finite differences of that FK."""
     panda, _, driver = adopted
     kinematics = panda.kitchen_kinematics
     low, high = driver.joint_limits()
     joints = np.random.default_rng(7).uniform(low, high, size=(10, 7))
-    flanges, _, _ = kinematics.chain.forward(joints)
-    for q, flange in zip(joints, flanges, strict=True):
+    flanges, jacobians = kinematics.chain.forward(joints)
+    for q, flange, jac in zip(joints, flanges, jacobians, strict=True):
         assert np.allclose(flange, panda.forward_kinematics(q), atol=1e-9)
+        for k in range(7):
+            dq = np.zeros(7)
+            dq[k] = 1e-6
+            moved = panda.forward_kinematics(q + dq)
+            velocity = (moved[:3, 3] - flange[:3, 3]) / 1e-6
+            assert np.allclose(jac[:3, k], velocity, atol=1e-4), k
 
 
 def test_ik_step_frees_the_redundant_joints_from_a_limit(adopted):
@@ -299,8 +306,7 @@ def test_ik_step_frees_the_redundant_joints_from_a_limit(adopted):
         q = rng.uniform(low + 0.2 * (high - low), high - 0.2 * (high - low))
         k = int(rng.integers(0, 7))
         q[k] = high[k]
-        flange, axes, origins = kinematics.chain.forward(q[None])
-        jac = kinematics.chain.jacobians(flange, axes, origins)
+        _, jac = kinematics.chain.forward(q[None])
         wanted = 0.02 * jac[0, :, k] / np.linalg.norm(jac[0, :3, k])  # a motion the stuck joint alone would give
         limited = kinematics._limited_step(q[None], jac, wanted[None])[0]
         plain = np.linalg.lstsq(jac[0], wanted, rcond=None)[0]

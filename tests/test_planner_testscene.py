@@ -207,3 +207,51 @@ def test_reach_search_accepts_a_partly_reachable_grasp_and_skips_near_twins():
     assert count == 1 and result.reachable_waypoints == 3
     count, _ = _candidates_checked(PlannerOptions(skip_near_twins=True), candidates, steps)
     assert count == 3  # the twin is skipped; the turned grasp and the far one are not
+
+
+class _LowShelfArm(_ShortReach):
+    """Reaches no flange pose above z = 0.1 m; counts its IK solves; keeps a 9 cm pre-grasp stand-off."""
+
+    def __init__(self):
+        super().__init__(radius=1.0)
+        self.solves = 0
+
+    def end_effector(self) -> EndEffectorFacts:
+        return EndEffectorFacts(approach_distance_m=0.09)
+
+    def solve_ik(self, flange_pose, initial=None):
+        self.solves += 1
+        if flange_pose[2, 3] > 0.1:
+            raise UnreachableError(f"{flange_pose[2, 3]:.3f} m is above the shelf")
+        return super().solve_ik(flange_pose, initial)
+
+
+def test_grasp_pose_first_rejects_an_unreachable_grasp_with_one_solve_and_keeps_the_reachable_plan():
+    """A grasp above the arm's reach costs one IK solve with grasp_pose_first instead of one per pre-grasp stand-off
+    (4); a grasp approached from above (its stand-offs out of reach, the grasp itself reachable) and a wholly
+    reachable one give the same result either way."""
+    from partflow.geometry.trajectory import apply_motion
+    from partflow.reach import Reach
+
+    step = np.eye(4)
+    step[0, 3] = 0.01
+    steps = [step] * 4
+    high, low = np.eye(4), np.eye(4)
+    high[2, 3], low[2, 3] = 0.3, 0.05
+    from_above = low.copy()
+    from_above[2, 3] = 0.08
+    from_above[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach (z axis) pointing down: stand-offs rise above 0.1 m
+    results = {}
+    for first in (False, True):
+        for name, pose in (("high", high), ("from_above", from_above), ("low", low)):
+            arm = _LowShelfArm()
+            planner = Planner(None, None, None, None, arm, options=PlannerOptions(grasp_pose_first=first))
+            _, _, result = planner._best_reachable([(None, pose)], steps, apply_motion, Reach(arm))
+            results[first, name] = (arm.solves, result.reachable_waypoints, result.approach_distance_m,
+                                    [None if j is None else j.tolist() for j in result.joints])
+    assert results[False, "high"][0] == 4 and results[True, "high"][0] == 1
+    assert results[False, "high"][1:] == results[True, "high"][1:]
+    for name in ("from_above", "low"):
+        assert results[False, name][1:] == results[True, name][1:], name
+        assert results[True, name][1] == 5, name
+    assert results[True, "from_above"][2] == 0.0 and results[True, "low"][2] == 0.09

@@ -1,5 +1,5 @@
 """The kitchen Franka's arm as a serial chain read from its compiled MuJoCo model, for batched IK: forward kinematics
-and Jacobians of many joint vectors at once in numpy (a multi-start solve runs all its starts together).
+and Jacobians of joint vectors on an arm-only MuJoCo model (a multi-start solve runs all its starts together).
 
 Each arm link hangs from the previous one at a fixed pose (``body_pos``, ``body_quat``) and turns about its own z
 axis through the origin (checked when the chain is read). The poses are in the base frame (``panda0_link0``)."""
@@ -10,7 +10,6 @@ import mujoco
 import numpy as np
 
 from partflow.errors import ConfigError
-from partflow_panda.kitchen_model import quat_matrix
 
 
 def rotation_errors(rotations: np.ndarray) -> np.ndarray:
@@ -30,7 +29,8 @@ def rotation_errors(rotations: np.ndarray) -> np.ndarray:
 
 
 class SerialChain:
-    """Seven hinge links from the base body to the wrist, then a fixed wrist-to-flange pose."""
+    """Seven hinge links from the base body to the wrist, then a fixed wrist-to-flange pose: an arm-only MuJoCo model
+    of them (eight bodies instead of the kitchen's hundreds), so that one pose's FK and Jacobian cost microseconds."""
 
     def __init__(self, m: mujoco.MjModel, joints: np.ndarray, base: int, wrist_from_flange: np.ndarray) -> None:
         bodies = m.jnt_bodyid[joints]
@@ -39,28 +39,36 @@ class SerialChain:
             raise ConfigError("the kitchen Franka's arm joints are not one chain from its base")
         if np.any(np.abs(m.jnt_pos[joints]) > 1e-12) or np.any(np.abs(m.jnt_axis[joints] - [0, 0, 1]) > 1e-12):
             raise ConfigError("the kitchen Franka's arm joints do not turn about their bodies' z axes")
-        self.fixed = np.tile(np.eye(4), (len(joints), 1, 1))
-        for i, body in enumerate(bodies):
-            self.fixed[i, :3, :3] = quat_matrix(m.body_quat[body])
-            self.fixed[i, :3, 3] = m.body_pos[body]
-        self.wrist_from_flange = np.asarray(wrist_from_flange, dtype=np.float64)
+        self.model = _arm_model(m, bodies, np.asarray(wrist_from_flange, dtype=np.float64))
+        self.data = mujoco.MjData(self.model)
+        self._jacp, self._jacr = np.zeros((3, 7)), np.zeros((3, 7))
 
-    def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For joints (N, 7): the flange poses (N, 4, 4), and each hinge's axis and origin (N, 7, 3), base frame."""
+    def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For joints (N, 7): the flange poses (N, 4, 4) and their Jacobians (N, 6, 7; linear over angular), in the
+        base frame."""
         n = len(q)
-        pose = np.tile(np.eye(4), (n, 1, 1))
-        axes, origins = np.empty((n, 7, 3)), np.empty((n, 7, 3))
-        c, s = np.cos(q), np.sin(q)
-        for i in range(7):
-            pose = pose @ self.fixed[i]
-            turn = np.tile(np.eye(4), (n, 1, 1))
-            turn[:, 0, 0], turn[:, 0, 1], turn[:, 1, 0], turn[:, 1, 1] = c[:, i], -s[:, i], s[:, i], c[:, i]
-            axes[:, i], origins[:, i] = pose[:, :3, 2], pose[:, :3, 3]
-            pose = pose @ turn
-        return pose @ self.wrist_from_flange, axes, origins
+        flange, jac = np.tile(np.eye(4), (n, 1, 1)), np.empty((n, 6, 7))
+        m, d = self.model, self.data
+        for k in range(n):
+            d.qpos[:] = q[k]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)  # the joint axes in the com frame that mj_jacSite reads
+            flange[k, :3, :3] = d.site_xmat[0].reshape(3, 3)
+            flange[k, :3, 3] = d.site_xpos[0]
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, 0)
+            jac[k, :3], jac[k, 3:] = self._jacp, self._jacr
+        return flange, jac
 
-    @staticmethod
-    def jacobians(flange: np.ndarray, axes: np.ndarray, origins: np.ndarray) -> np.ndarray:
-        """(N, 6, 7) Jacobians (linear over angular) of the flange origin."""
-        linear = np.cross(axes, flange[:, None, :3, 3] - origins)
-        return np.concatenate([linear.transpose(0, 2, 1), axes.transpose(0, 2, 1)], axis=1)
+
+def _arm_model(m: mujoco.MjModel, bodies: np.ndarray, wrist_from_flange: np.ndarray) -> mujoco.MjModel:
+    """The chain of ``bodies`` (each on a z hinge, at its pose in the parent) with a site at the flange, in the
+    frame of the first body's parent (the robot's base)."""
+    spec = mujoco.MjSpec()
+    parent = spec.worldbody
+    for body in bodies:
+        parent = parent.add_body(pos=m.body_pos[body], quat=m.body_quat[body], mass=1.0, inertia=[1e-3] * 3)
+        parent.add_joint(type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 0.0, 1.0], range=[-10.0, 10.0])
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, wrist_from_flange[:3, :3].flatten())
+    parent.add_site(pos=wrist_from_flange[:3, 3], quat=quat)
+    return spec.compile()

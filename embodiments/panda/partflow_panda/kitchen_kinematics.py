@@ -100,7 +100,7 @@ class KitchenKinematics:
         since, active = np.zeros(len(q), dtype=int), np.ones(len(q), dtype=bool)
         for iteration in range(DLS_ITERATIONS):
             rows = np.flatnonzero(active)
-            flange, axes, origins = self.chain.forward(q[rows])
+            flange, jacobians = self.chain.forward(q[rows])
             dp_vec = target[:3, 3] - flange[:, :3, 3]
             dr_vec = rotation_errors(target[:3, :3] @ flange[:, :3, :3].transpose(0, 2, 1))
             dp, dr = np.linalg.norm(dp_vec, axis=1), np.linalg.norm(dr_vec, axis=1)
@@ -116,7 +116,7 @@ class KitchenKinematics:
             if not active.any():
                 break
             keep = ~done
-            jac = self.chain.jacobians(flange[keep], axes[keep], origins[keep])
+            jac = jacobians[keep]
             error = np.concatenate([dp_vec[keep], dr_vec[keep]], axis=1)
             step = self._limited_step(q[rows[keep]], jac, error)
             step *= np.minimum(1.0, MAX_STEP_RAD / np.maximum(np.abs(step).max(axis=1), 1e-12))[:, None]
