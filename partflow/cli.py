@@ -213,6 +213,30 @@ def cmd_train_goal(args: argparse.Namespace) -> int:
     return 0
 
 
+def _textseg_commands():
+    """The text-seg plugin's command module (plugins/textseg), or a ConfigError saying how to install it."""
+    from partflow.errors import ConfigError
+
+    try:
+        from partflow_textseg import commands
+    except ImportError as exc:
+        raise ConfigError(f"this command needs the partflow-textseg plugin ({exc}); install it with "
+                          f"pip install -c constraints.txt -e plugins/textseg") from exc
+    return commands
+
+
+def cmd_train_seg(args: argparse.Namespace) -> int:
+    commands = _textseg_commands()
+    prepare_out_dir(args.out)
+    return commands.train_seg_command(args)
+
+
+def cmd_seg_report(args: argparse.Namespace) -> int:
+    commands = _textseg_commands()
+    prepare_out_dir(args.out)
+    return commands.seg_report_command(args)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from partflow.errors import ConfigError
 
@@ -426,6 +450,39 @@ def build_parser() -> argparse.ArgumentParser:
                         "its matching weights; its path and sha256 go into config.json / train_log.json")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train_goal)
+
+    p = sub.add_parser("train-seg", help="train the text-seg segmenter (plugins/textseg) on labelled frames (resumable)",
+                       description="Train text-seg: frame 0 of the suite's tasks x cameras x --seeds, labelled with "
+                                   "the part's and the tracked body's masks from the simulator, and later frames of "
+                                   "the clips under --data (part masks), each with a training sentence of its task "
+                                   "(plugins/textseg/partflow_textseg/sentences.toml). Seeds 0-29 are refused. Writes "
+                                   "DIR/model.safetensors (EMA), embeddings.safetensors, config.json, loss.png, "
+                                   "train_log.json and checkpoint.json + checkpoint-*.safetensors (rerun resumes).")
+    p.add_argument("--suite", default="metaworld", help="suite whose scenes are labelled (default metaworld)")
+    p.add_argument("--seeds", default="100-159", help="seeds of the labelled frame-0 scenes (default 100-159)")
+    p.add_argument("--data", action="append", default=[], help="a folder of recorded clips (repeatable)")
+    p.add_argument("--steps", type=positive_int, default=2000, help="training steps (default 2000)")
+    p.add_argument("--batch-size", type=positive_int, default=8, help="frames per step (default 8)")
+    p.add_argument("--lr", type=float, default=2e-3, help="AdamW learning rate (default 2e-3)")
+    p.add_argument("--size", default="160x120", help="the net's input size WIDTHxHEIGHT (default 160x120)")
+    p.add_argument("--channels", default="12,24,48,64", help="the U-Net's four widths (default 12,24,48,64)")
+    p.add_argument("--cache", default="", help="folder of the labelled-frame cache (default: --out)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="output directory (the trained segmenter)")
+    p.set_defaults(func=cmd_train_seg)
+
+    p = sub.add_parser("seg-report", help="text-seg's mask IoU on held-out seeds, seen sentences vs held-out "
+                                          "paraphrases, with a picture grid",
+                       description="Segment frame 0 of each task x camera x seed with a text-seg checkpoint, once per "
+                                   "sentence of the task (the training sentences and the held-out paraphrases of "
+                                   "sentences.toml), and score the masks against the simulator's. Writes "
+                                   "DIR/seg_report.json, DIR/seg_report.md and DIR/grid.png.")
+    p.add_argument("--checkpoint", required=True, help="a text-seg checkpoint folder")
+    p.add_argument("--suite", default="metaworld", help="suite (default metaworld)")
+    _add_episode_args(p, "25-29")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=cmd_seg_report)
 
     p = sub.add_parser("video-report", help="generated futures against the oracle future: pose and depth errors, "
                                             "picture grids",

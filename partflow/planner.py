@@ -116,6 +116,14 @@ def sample_queries(region: np.ndarray, depth: np.ndarray, count: int, margin_px:
     return np.stack([xs, ys], axis=1).astype(np.float32)
 
 
+def segmenter_view(observation: Observation, segmenter: Segmenter) -> Observation:
+    """What a segmenter is handed: the observation itself for an oracle, else a copy without the simulator's
+    ground-truth segmentation (a learned segmenter must find the part from the image and the sentence alone)."""
+    if segmenter.oracle or observation.segmentation is None:
+        return observation
+    return dataclasses.replace(observation, segmentation=None)
+
+
 def _centre_frame(part_points: np.ndarray) -> np.ndarray:
     """Without a grasp detector the trajectory is the part's own frame: its centre, world-aligned axes."""
     pose = np.eye(4)
@@ -166,7 +174,7 @@ class Planner:
 
         with _timed(timings, "segment"):
             with running(self.segmenter):
-                mask = self.segmenter.segment(observation, task)
+                mask = self.segmenter.segment(segmenter_view(observation, self.segmenter), task)
             if mask.mask.shape != observation.shape:
                 raise InputError(f"segmenter returned a {mask.mask.shape} mask for a {observation.shape} image")
         with _timed(timings, "generate"):

@@ -1,0 +1,254 @@
+"""``partflow train-seg``: train the text-seg net on labelled frames (:mod:`partflow_textseg.data`).
+
+Each step draws examples, a random *training* sentence of each example's task (``sentences.toml``; held-out
+paraphrases are never embedded here), shifts each frame by a few pixels and jitters its colours, and minimises a
+soft-target BCE on both channels (the track channel only where the example knows the tracked body) plus a Dice loss
+on the part. EMA weights, a training checkpoint every ``checkpoint_every`` steps (``checkpoint.json`` +
+``checkpoint-*.safetensors`` through partflow-videomodel's :mod:`~partflow_videomodel.train_state`: atomic, no pickle)
+and resume come from the same helpers ``partflow train`` and ``partflow train-goal`` use. The labelled frames are
+cached in ``examples-cache.npz`` + ``examples-cache.json`` beside the run (numbers and JSON; read with
+``allow_pickle=False``), so a resumed run does not render them again.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import time
+from collections.abc import Collection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from partflow_videomodel.checkpoint import CheckpointError, check_state_dict
+from partflow_videomodel.train import _atomic_write_text, _ema_update, _plot_loss, ema_decay
+from partflow_videomodel.train_state import (
+    MANIFEST,
+    load_optimizer,
+    load_state,
+    optimizer_parts,
+    prefixed,
+    save_state,
+    unprefixed,
+)
+from torch.nn import functional as F
+
+from partflow.errors import DatasetError
+from partflow_textseg.checkpoint import save_model
+from partflow_textseg.data import Examples
+from partflow_textseg.encoder import SentenceEncoder
+from partflow_textseg.model import SegConfig, TextSegNet, normalise_input
+from partflow_textseg.sentences import TaskSentences, load_sentences
+
+CHECKPOINT_FORMAT = "partflow-textseg-train"
+CHECKPOINT_VERSION = 1
+CACHE = "examples-cache"
+
+
+def save_examples(out_dir: Path, ex: Examples, meta: dict[str, Any]) -> None:
+    tmp = out_dir / f".{CACHE}.npz.tmp"
+    with open(tmp, "wb") as fh:
+        np.savez(fh, rgb=ex.rgb, depth=ex.depth, part=ex.part, track=ex.track, has_track=ex.has_track)
+    tmp.replace(out_dir / f"{CACHE}.npz")
+    _atomic_write_text(out_dir / f"{CACHE}.json", json.dumps({**meta, "suites": ex.suites, "tasks": ex.tasks,
+                                                              "sources": ex.sources}) + "\n")
+
+
+def load_examples(out_dir: Path, meta: dict[str, Any]) -> Examples | None:
+    """The cached examples when they were made with the same ``meta`` (else ``None``)."""
+    try:
+        doc = json.loads((out_dir / f"{CACHE}.json").read_text())
+        if {k: doc.get(k) for k in meta} != meta:
+            return None
+        with np.load(out_dir / f"{CACHE}.npz", allow_pickle=False) as z:
+            arrays = [z[k] for k in ("rgb", "depth", "part", "track", "has_track")]
+    except (OSError, ValueError, KeyError):
+        return None
+    ex = Examples(*arrays, doc["suites"], doc["tasks"], doc["sources"])
+    return ex if len(ex) == len(ex.rgb) else None
+
+
+def _fingerprint(ex: Examples) -> str:
+    return hashlib.sha256("\n".join(ex.sources).encode()).hexdigest()
+
+
+def seg_loss(logits: torch.Tensor, part: torch.Tensor, track: torch.Tensor, has_track: torch.Tensor) -> torch.Tensor:
+    """Soft BCE on both channels (track only where known) + soft Dice on the part channel."""
+    bce_part = F.binary_cross_entropy_with_logits(logits[:, 0], part)
+    per = F.binary_cross_entropy_with_logits(logits[:, 1], track, reduction="none").mean(dim=(1, 2))
+    w = has_track.float()
+    bce_track = (per * w).sum() / w.sum().clamp(min=1.0)
+    p = torch.sigmoid(logits[:, 0])
+    inter = (p * part).sum(dim=(1, 2))
+    dice = 1 - (2 * inter + 1) / (p.sum(dim=(1, 2)) + part.sum(dim=(1, 2)) + 1)
+    return bce_part + 0.5 * bce_track + dice.mean()
+
+
+def _augment(x: np.ndarray, masks: np.ndarray, rng: np.random.Generator, max_shift: int) -> tuple[np.ndarray, ...]:
+    """A random whole-pixel shift (edges replicated) of image and masks together, and a colour jitter."""
+    if max_shift > 0:
+        dx, dy = rng.integers(-max_shift, max_shift + 1, size=2)
+        pad = ((0, 0), (max_shift, max_shift), (max_shift, max_shift))
+        h, w = x.shape[1:]
+        xs, ms = np.pad(x, pad, mode="edge"), np.pad(masks, pad, mode="edge")
+        sl = (slice(None), slice(max_shift - dy, max_shift - dy + h), slice(max_shift - dx, max_shift - dx + w))
+        x, masks = xs[sl], ms[sl]
+    x = x.copy()
+    gain = rng.uniform(0.8, 1.2, size=(3, 1, 1)) * rng.uniform(0.85, 1.15)
+    x[:3] = np.clip((x[:3] + 0.5) * gain + rng.uniform(-0.06, 0.06), 0, 1) - 0.5
+    return x, masks
+
+
+def lr_factor(step: int, steps: int, warmup: int = 100) -> float:
+    """Linear warm-up over ``warmup`` steps, then a cosine from 1 down to 0.1 at ``steps``."""
+    return min(1.0, (step + 1) / warmup) * (0.1 + 0.45 * (1 + np.cos(np.pi * min(step, steps) / steps)))
+
+
+def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_size: int = 8, lr: float = 2e-3,
+              ema: float = 0.995, checkpoint_every: int = 100, max_shift: int = 6, embed_noise: float = 0.05,
+              config: SegConfig | None = None, sentences: dict[tuple[str, str], TaskSentences] | None = None,
+              seed: int = 0, progress: bool = True, data_summary: dict[str, Any] | None = None,
+              encoder: SentenceEncoder | None = None) -> dict[str, Any]:
+    """Train on ``examples`` into ``out_dir`` (resuming its checkpoint when it is of the same run); returns the log.
+    ``encoder`` embeds the training sentences (default: the MiniLM encoder, loaded once here)."""
+    config = config or SegConfig()
+    sentences = sentences if sentences is not None else load_sentences()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    keys = sorted({(s, t) for s, t in zip(examples.suites, examples.tasks)})
+    missing = [f"{s}/{t}" for s, t in keys if (s, t) not in sentences]
+    if missing:
+        raise DatasetError(f"no sentences for {', '.join(missing)} in the sentence file; add them to "
+                           "plugins/textseg/partflow_textseg/sentences.toml")
+    train_sentences = {k: list(sentences[k].train) for k in keys}
+    encoder = encoder or SentenceEncoder()
+    all_train = sorted({s for v in train_sentences.values() for s in v})
+    vectors = dict(zip(all_train, encoder.encode(all_train)))
+    table = {k: np.stack([vectors[s] for s in v]) for k, v in train_sentences.items()}
+    ex_key = [(s, t) for s, t in zip(examples.suites, examples.tasks)]
+
+    torch.manual_seed(seed)
+    net = TextSegNet(config).train()
+    ema_net = copy.deepcopy(net).eval()
+    for p in ema_net.parameters():
+        p.requires_grad_(False)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    rng = np.random.default_rng(seed)
+    args = json.loads(json.dumps({"steps": steps, "batch_size": batch_size, "lr": lr, "ema": ema,
+                                  "max_shift": max_shift, "embed_noise": embed_noise, "seed": seed,
+                                  "config": config.to_dict(), "sentences": {f"{s}/{t}": v for (s, t), v in
+                                                                           train_sentences.items()}}))
+    data_id = _fingerprint(examples)
+    start, history, elapsed_before = 0, [], 0.0
+    loaded = load_state(out_dir)
+    ckpt = out_dir / MANIFEST
+    if loaded is not None:
+        document, tensors = loaded
+        hint = "use another --out folder, or delete its checkpoint.json and checkpoint-*.safetensors to start over"
+        if document.get("format") != CHECKPOINT_FORMAT or document.get("version") != CHECKPOINT_VERSION:
+            raise CheckpointError(f"{ckpt}: not a text-seg training checkpoint; {hint}")
+        if document.get("args") != args or document.get("data") != data_id:
+            raise CheckpointError(f"{ckpt} belongs to another run (other arguments or data); {hint}")
+        for name, module in (("net", net), ("ema", ema_net)):
+            state = unprefixed(name, tensors)
+            check_state_dict(f"{ckpt} ({name})", module.state_dict(), state)
+            module.load_state_dict(state)
+        load_optimizer(opt, tensors, document.get("optimizer"), where=str(ckpt))
+        start, history = int(document["step"]), [float(v) for v in document["history"]]
+        elapsed_before = float(document["elapsed_s"])
+        rng.bit_generator.state = document["rng"]
+
+    def save(step: int, elapsed: float) -> None:
+        opt_tensors, opt_json = optimizer_parts(opt.state_dict())
+        save_state(out_dir, {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "step": step, "args": args,
+                             "data": data_id, "optimizer": opt_json, "rng": rng.bit_generator.state,
+                             "history": history, "elapsed_s": elapsed},
+                   {**prefixed("net", net.state_dict()), **prefixed("ema", ema_net.state_dict()), **opt_tensors})
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, initial=min(start, steps), desc="train text-seg", unit="step", dynamic_ncols=True)
+    t0 = time.perf_counter()
+    step = start
+    try:
+        while step < steps:
+            idx = rng.integers(0, len(examples), size=batch_size)
+            xs, ms, es = [], [], []
+            for i in idx:
+                x = normalise_input(examples.rgb[i], examples.depth[i].astype(np.float32))
+                masks = np.stack([examples.part[i], examples.track[i]]).astype(np.float32) / 255.0
+                x, masks = _augment(x, masks, rng, max_shift)
+                xs.append(x)
+                ms.append(masks)
+                rows = table[ex_key[i]]
+                e = rows[rng.integers(len(rows))] + rng.normal(0, embed_noise, size=rows.shape[1])
+                es.append(e / np.linalg.norm(e))
+            x = torch.from_numpy(np.stack(xs))
+            m = torch.from_numpy(np.stack(ms))
+            e = torch.from_numpy(np.stack(es).astype(np.float32))
+            loss = seg_loss(net(x, e), m[:, 0], m[:, 1], torch.from_numpy(examples.has_track[idx]))
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"the text-seg loss became {loss.item()} at step {step + 1}; lower --lr")
+            for group in opt.param_groups:
+                group["lr"] = lr * lr_factor(step, steps)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            _ema_update(ema_net, net, ema_decay(ema, step))
+            step += 1
+            history.append(float(loss.detach()))
+            if step % checkpoint_every == 0 or step == steps:
+                save(step, elapsed_before + time.perf_counter() - t0)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{np.mean(history[-20:]):.3f}", refresh=False)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = elapsed_before + time.perf_counter() - t0
+    log = {"examples": len(examples), "with_track_mask": int(examples.has_track.sum()),
+           "tasks": [f"{s}/{t}" for s, t in keys], "steps": step,
+           **{k: v for k, v in args.items() if k not in ("config", "sentences")},
+           "weights": "EMA", "wall_time_s": round(wall, 1), "parameters": sum(p.numel() for p in net.parameters()),
+           "final_loss_mean50": float(np.mean(history[-50:])) if history else None, "data": data_summary or {}}
+    extra = {"sentences": {f"{s}/{t}": v for (s, t), v in train_sentences.items()}, "training": log}
+    save_model(out_dir, ema_net, extra, vectors)
+    _plot_loss(history, out_dir / "loss.png", f"text-seg: {len(examples)} frames, {step} steps, batch {batch_size}")
+    _atomic_write_text(out_dir / "train_log.json", json.dumps({**log, "loss": history}, indent=1) + "\n")
+    return log
+
+
+def gather_examples(suite_name: str, seeds: Collection[int], data_dirs: Collection[str | Path], config: SegConfig,
+                    cache_dir: Path, progress: bool = True) -> tuple[Examples, dict[str, Any]]:
+    """Labelled frames of ``suite_name`` on ``seeds`` (frame 0, part + tracked body) and of the clips under
+    ``data_dirs`` (later frames, part only), from ``cache_dir``'s cache when it was made from the same request."""
+    from partflow.config import resolve_config
+    from partflow.plugins import load_plugins
+    from partflow_textseg.data import check_training_seeds, clip_examples, suite_examples
+
+    check_training_seeds(seeds)
+    meta = {"suite": suite_name, "seeds": sorted(int(s) for s in seeds), "data": [str(d) for d in data_dirs],
+            "size": [config.width, config.height]}
+    cached = load_examples(cache_dir, meta)
+    if cached is not None:
+        return cached, meta
+    parts = []
+    if seeds:
+        plugins = load_plugins()
+        resolved = resolve_config({"suite": {"name": suite_name}}, plugins.registry, [], source="partflow train-seg")
+        suite = resolved.build(plugins.registry, "suite")
+        try:
+            parts.append(suite_examples(suite, suite_name, sorted(seeds), config.height, config.width,
+                                        progress=progress))
+        finally:
+            suite.close()
+    for d in data_dirs:
+        parts.append(clip_examples(d, config.height, config.width, progress=progress))
+    ex = Examples.concat(parts)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    save_examples(cache_dir, ex, meta)
+    return ex, meta
