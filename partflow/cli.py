@@ -75,9 +75,17 @@ def _open_episode(args: argparse.Namespace):
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from partflow.config import atomic_write_text
+    from partflow.errors import ConfigError
     from partflow.session import plan_on_scene
     from partflow.viz import save_plan_figure
 
+    if args.observation:
+        return cmd_plan_file(args)
+    if not args.config:
+        raise ConfigError("partflow plan needs --config FILE (a suite's episode) or --observation FILE (an RGBD "
+                          "observation file, docs/observation-files.md)")
+    if args.task:
+        raise ConfigError("--task goes with --observation; on a suite, pick the task with --set run.task=NAME")
     config, out, backends, scene = _open_episode(args)
     try:
         plan, observation = plan_on_scene(backends, config, scene)
@@ -89,6 +97,33 @@ def cmd_plan(args: argparse.Namespace) -> int:
         save_plan_figure(plan, out / "plan.png")
     finally:
         scene.close()
+    status = "reliable" if plan.reliable else "UNRELIABLE: " + "; ".join(plan.warnings)
+    timings = ", ".join(f"{k} {v:.3f}s" for k, v in plan.timings.items())
+    print(f"plan written to {out}/plan.json and {out}/plan.png ({status})\nstage times: {timings}")
+    return 0
+
+
+def cmd_plan_file(args: argparse.Namespace) -> int:
+    """``partflow plan --observation FILE --task "..."``: plan on an observation file, no suite (docs/observation-files.md)."""
+    from partflow.config import atomic_write_text, load_config_file
+    from partflow.file_planning import file_config, plan_from_file, plan_record, plan_task
+    from partflow.observation_files import read_observation_file
+    from partflow.session import build_backends
+    from partflow.viz import save_plan_figure
+
+    item = read_observation_file(args.observation)  # before the out folder: a bad file leaves nothing behind
+    task = plan_task(item, args.task)
+    plugins = load_plugins()
+    _print_failures(plugins)
+    raw = load_config_file(args.config) if args.config else None
+    config = file_config(raw, args.observation, plugins.registry, args.set, source=args.config or "")
+    prepare_out_dir(args.out)
+    out = Path(args.out)
+    config.write(out)
+    backends = build_backends(config, plugins.registry)
+    plan = plan_from_file(backends, config, item, task)
+    atomic_write_text(out / "plan.json", json.dumps(plan_record(plan, config, backends, item), indent=2) + "\n")
+    save_plan_figure(plan, out / "plan.png", title=f"{task} / {Path(args.observation).name}")
     status = "reliable" if plan.reliable else "UNRELIABLE: " + "; ".join(plan.warnings)
     timings = ", ".join(f"{k} {v:.3f}s" for k, v in plan.timings.items())
     print(f"plan written to {out}/plan.json and {out}/plan.png ({status})\nstage times: {timings}")
@@ -359,10 +394,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_backends)
 
-    p = sub.add_parser("plan", help="plan on one episode of the config's suite and write plan.json + plan.png",
-                       description="Plan on one episode of the configured suite (run.task, run.camera, run.seed) and "
-                                   "write DIR/plan.json, DIR/plan.png and the resolved DIR/config.toml.")
-    _add_config_args(p)
+    p = sub.add_parser("plan", help="plan on one episode of the config's suite, or on an observation file, and "
+                                     "write plan.json + plan.png",
+                       description="Plan on one episode of the configured suite (run.task, run.camera, run.seed), or "
+                                   "with --observation FILE --task \"...\" on an RGBD observation file with no suite "
+                                   "(docs/observation-files.md; default backends: file-mask, recorded, rgbd-rigid, "
+                                   "antipodal; set the video with --set video_generator.path=FILE), and write "
+                                   "DIR/plan.json, DIR/plan.png and the resolved DIR/config.toml.")
+    _add_config_args(p, required=False)
+    p.add_argument("--observation", default="", metavar="FILE",
+                   help="plan on this observation file (npz or HDF5: rgb, depth in metres, intrinsics, "
+                        "world_from_camera, optional part_mask) instead of a suite; --config is then optional")
+    p.add_argument("--task", default="", help="the task sentence for --observation (default: the file's sentence)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_plan)
 
@@ -509,8 +552,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", required=True, help="TOML config file")
+def _add_config_args(p: argparse.ArgumentParser, required: bool = True) -> None:
+    p.add_argument("--config", required=required, default="",
+                   help="TOML config file" + ("" if required else " (required without --observation)"))
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config value (repeatable), e.g. --set tracker.name=lucas-kanade")
 

@@ -23,7 +23,7 @@ from partflow.geometry.rigid import RigidFitOptions, fit_rigid, rotation_angle_d
 from partflow.geometry.scene_flow import LiftOptions, lift_tracks
 from partflow.geometry.trajectory import accumulate, apply_motion, carry_point
 from partflow.guard import running
-from partflow.interfaces import Embodiment, GraspDetector, Segmenter, Tracker, VideoGenerator
+from partflow.interfaces import Embodiment, GraspDetector, GripperModel, Segmenter, Tracker, VideoGenerator
 from partflow.params import check_fields, count, fraction, nonnegative, positive, ranged, seed_field
 from partflow.reach import Reach
 from partflow.robots import RobotPlacement
@@ -144,18 +144,21 @@ class Planner:
     """Turns one observation + task sentence into a :class:`~partflow.types.Plan`.
 
     The grasp detector and the embodiment are optional: without them the trajectory is the part's own frame (its
-    centre, world-aligned axes), which is what a planner without a robot can honestly say.
+    centre, world-aligned axes), which is what a planner without a robot can honestly say. ``gripper`` is the finger
+    model grasps are detected with when there is no embodiment (planning from files: a part-motion + grasp plan in the
+    canonical gripper frame); None (the default) detects no grasp without an embodiment.
     """
 
     def __init__(self, segmenter: Segmenter, video_generator: VideoGenerator, tracker: Tracker,
                  grasp_detector: GraspDetector | None = None, embodiment: Embodiment | None = None,
-                 options: PlannerOptions | None = None) -> None:
+                 options: PlannerOptions | None = None, gripper: GripperModel | None = None) -> None:
         self.segmenter = segmenter
         self.video_generator = video_generator
         self.tracker = tracker
         self.grasp_detector = grasp_detector
         self.embodiment = embodiment
         self.options = options or PlannerOptions()
+        self.gripper = gripper
 
     # ------------------------------------------------------------------------------------------------------------------
     def plan(self, observation: Observation, task: str, *, placement: RobotPlacement | None = None,
@@ -436,8 +439,9 @@ class Planner:
 
     def _grasp_candidates(self, observation: Observation, mask: PartMask, part_points: np.ndarray,
                           part_poses: np.ndarray) -> list[Grasp] | None:
-        """Ranked grasps from the detector (None when no detector or no embodiment is configured)."""
-        if self.grasp_detector is None or self.embodiment is None:
+        """Ranked grasps from the detector (None without a detector, or without an embodiment and a ``gripper``)."""
+        gripper = self.embodiment.gripper_model() if self.embodiment is not None else self.gripper
+        if self.grasp_detector is None or gripper is None:
             return None
         scene_points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera,
                                        stride=self.options.scene_cloud_stride)
@@ -446,7 +450,6 @@ class Planner:
         if "body_points" in accepts and mask.track_mask is not None and (mask.track_mask & ~mask.mask).any():
             extra["body_points"] = depth_to_points(observation.depth, observation.intrinsics,
                                                    observation.world_from_camera, mask.tracked)
-        gripper = self.embodiment.gripper_model()
         with running(self.grasp_detector):
             grasps = self.grasp_detector.detect(part_points, scene_points, gripper, part_poses,
                                                 viewpoint=observation.world_from_camera[:3, 3], **extra)
