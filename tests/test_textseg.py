@@ -291,3 +291,36 @@ def test_iou():
     b = np.zeros((4, 4), bool)
     b[1:3] = True
     assert iou(a, b) == pytest.approx(1 / 3) and iou(a, a) == 1.0 and iou(~a & a, ~a & a) == 1.0
+
+
+def test_seg_report_on_one_metaworld_scene(tmp_path):
+    """partflow seg-report's pipeline on one task x camera x held-out seed: JSON + markdown + grid, seen and held-out
+    rows, and a checkpoint trained on a seed it is asked to report on is refused."""
+    from partflow_textseg.report import seg_report
+
+    from partflow.errors import ConfigError
+
+    entry = load_sentences()["metaworld", "button-press"]
+    folder = _checkpoint(tmp_path, head_bias=5.0, sentences=entry.train + entry.heldout)
+    summary = seg_report(folder, "metaworld", [25], tmp_path / "report", tasks=["button-press"], cameras=["corner"],
+                         progress=False)
+    rows = json.loads((tmp_path / "report" / "seg_report.json").read_text())["records"]
+    assert {r["split"] for r in rows} == {"seen", "heldout"}
+    assert len(rows) == len(entry.train) + len(entry.heldout)
+    assert 0 < summary["overall"]["heldout"]["median_iou"] < 0.2     # an all-true mask: the part is a small share
+    assert summary["encoder_loads"] == 0
+    assert (tmp_path / "report" / "grid.png").stat().st_size > 1000
+    assert "held-out median IoU" in (tmp_path / "report" / "seg_report.md").read_text()
+    doc = json.loads((folder / "config.json").read_text())
+    doc["training"] = {"data": {"seeds": [25, 100]}}
+    (folder / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match="used to train"):
+        seg_report(folder, "metaworld", [25], tmp_path / "again", tasks=["button-press"], progress=False)
+
+
+def test_train_seg_cli_refuses_evaluation_seeds(tmp_path, capsys):
+    from partflow.cli import main
+
+    assert main(["train-seg", "--seeds", "20-30", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    assert "never used" in capsys.readouterr().err
+    assert main(["train-seg", "--seeds", "100", "--size", "160by120", "--out", str(tmp_path / "y")]) == 2
