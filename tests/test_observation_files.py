@@ -136,12 +136,32 @@ def test_depth_in_millimetres_is_detected(tmp_path, depth):
     assert "1000" in str(info.value) and info.value.field == "depth"
 
 
-def test_a_pickled_field_is_refused_not_loaded(tmp_path):
-    path = tmp_path / "obs.npz"
-    np.savez(path, **fields(sentence=np.array([{"a": 1}], dtype=object)))
+class Payload:
+    """Unpickling this touches ``marker``: proof that a reader ran code from a file."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+@pytest.mark.parametrize("field", ["sentence", "part_mask", "depth"])
+def test_a_pickled_field_is_refused_not_loaded(tmp_path, field):
+    path, marker = tmp_path / "obs.npz", tmp_path / "unpickled"
+    np.savez(path, **fields(**{field: np.array([Payload(marker)], dtype=object)}))
     with pytest.raises(InputFileError, match="pickle") as info:
         read_observation_file(path)
-    assert info.value.field == "sentence"
+    assert info.value.field == field and not marker.exists()
+
+
+def test_a_pickled_video_field_is_refused_not_loaded(tmp_path):
+    path, marker = tmp_path / "v.npz", tmp_path / "unpickled"
+    data = dict(np.load(write_video_file(tmp_path / "good.npz", a_video())))
+    np.savez(path, **{**data, "masks": np.array([Payload(marker)], dtype=object)})
+    with pytest.raises(InputFileError, match="pickle"):
+        read_video_file(path)
+    assert not marker.exists()
 
 
 def test_an_object_dataset_in_hdf5_is_refused(tmp_path):
