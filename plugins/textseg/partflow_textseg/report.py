@@ -187,3 +187,8 @@ def _grid(pictures: dict[str, dict[str, Any]], tasks: list[str], path: Path) -> 
         fig.savefig(path)
     finally:
         plt.close(fig)
+    from PIL import Image
+
+    with Image.open(path) as im:   # a palette PNG: a tenth of the size, for a picture kept in the repository
+        small = im.convert("RGB").quantize(colors=128)
+    small.save(path, optimize=True)
