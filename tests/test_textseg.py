@@ -324,3 +324,32 @@ def test_train_seg_cli_refuses_evaluation_seeds(tmp_path, capsys):
     assert main(["train-seg", "--seeds", "20-30", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
     assert "never used" in capsys.readouterr().err
     assert main(["train-seg", "--seeds", "100", "--size", "160by120", "--out", str(tmp_path / "y")]) == 2
+
+
+def test_shipped_checkpoint_segments_a_held_out_scene():
+    """checkpoints/metaworld-textseg finds the button on a seg-report seed (25), from its training sentence (whose
+    embedding it ships: the encoder is not loaded), and the planner-facing mask carries the tracked body."""
+    from pathlib import Path
+
+    from partflow_textseg.data import ground_truth
+    from partflow_textseg.params import TextSegParams
+
+    from partflow.plugins import load_plugins
+
+    root = Path(__file__).resolve().parents[1]
+    registry = load_plugins().registry
+    suite = registry.get("suite", "metaworld").build()
+    seg = TextSegSegmenter(TextSegParams(checkpoint=str(root / "checkpoints" / "metaworld-textseg")))
+    try:
+        scene = suite.make_scene("button-press")
+        try:
+            scene.reset(25)
+            obs = scene.observe("corner")
+            part, track = ground_truth(scene, obs)
+            mask = seg.segment(segmenter_view(obs, seg), "press the button")
+        finally:
+            scene.close()
+    finally:
+        suite.close()
+    assert iou(mask.mask, part) > 0.7 and iou(mask.tracked, track) > 0.4
+    assert seg.last_confidence >= seg.params.min_confidence and seg._encoder.loads == 0
