@@ -37,7 +37,7 @@ from partflow.formatting import number, percent
 from partflow.geometry.camera import depth_to_points
 from partflow.geometry.rigid import pose_error
 from partflow.interfaces import Scene, Segmenter, VideoGenerator
-from partflow.planner import Planner
+from partflow.planner import Planner, segmenter_view
 from partflow.registry import BackendRegistry
 from partflow.session import build_backends
 from partflow.types import Observation, PartMask, RGBDVideo
@@ -194,7 +194,7 @@ def video_report(generators: Sequence[Generator], registry: BackendRegistry, tas
                 backends.bind_scene(scene)
                 backends.tracker.bind_scene(None)      # the tracker sees only the video (an oracle one: its poses)
                 observation = scene.observe(camera)
-                mask = backends.segmenter.segment(observation, scene.task)
+                mask = backends.segmenter.segment(segmenter_view(observation, backends.segmenter), scene.task)
                 record: dict[str, Any] = {"generator": label, "task": task, "camera": camera, "seed": seed}
                 start = time.perf_counter()
                 try:
