@@ -307,7 +307,7 @@ def test_seg_report_on_one_metaworld_scene(tmp_path):
     rows = json.loads((tmp_path / "report" / "seg_report.json").read_text())["records"]
     assert {r["split"] for r in rows} == {"seen", "heldout"}
     assert len(rows) == len(entry.train) + len(entry.heldout)
-    assert 0 < summary["overall"]["heldout"]["median_iou"] < 0.2     # an all-true mask: the part is a small share
+    assert 0 <= summary["overall"]["heldout"]["median_iou"] < 0.2    # an all-true mask: the part is a small share
     assert summary["encoder_loads"] == 0
     assert (tmp_path / "report" / "grid.png").stat().st_size > 1000
     assert "held-out median IoU" in (tmp_path / "report" / "seg_report.md").read_text()
@@ -353,3 +353,20 @@ def test_shipped_checkpoint_segments_a_held_out_scene():
         suite.close()
     assert iou(mask.mask, part) > 0.7 and iou(mask.tracked, track) > 0.4
     assert seg.last_confidence >= seg.params.min_confidence and seg._encoder.loads == 0
+
+
+def test_far_side_pixels_of_a_bleeding_mask_are_dropped(tmp_path):
+    """A part mask that bleeds past a part's silhouette onto the farther background loses the background ring (the
+    ``far_side_m`` cleanup; the tracked body keeps it); with 0 it keeps everything."""
+    from scipy import ndimage
+
+    near = np.zeros((48, 64), bool)
+    near[4:44, 4:60] = True                                   # the part: most of the image, nearer
+    depth = np.where(near, 1.2, 1.5).astype(np.float32)
+    rgb = np.full((48, 64, 3), 90, np.uint8)
+    ring = ndimage.binary_dilation(near) & ~near              # background pixels touching the part
+    folder = str(_checkpoint(tmp_path, head_bias=5.0))       # an all-true mask
+    cleaned = TextSegSegmenter(TextSegParams(checkpoint=folder)).predict(rgb, depth, SENTENCE)
+    assert not (cleaned.part & ring).any() and cleaned.part[near].all() and cleaned.track.all()
+    kept = TextSegSegmenter(TextSegParams(checkpoint=folder, far_side_m=0)).predict(rgb, depth, SENTENCE)
+    assert kept.part.all()

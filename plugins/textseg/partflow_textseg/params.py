@@ -22,6 +22,10 @@ class TextSegParams:
     """A predicted part smaller than this many pixels counts as no part (LowConfidenceMaskError)."""
     largest_component: bool = True
     """Keep only the largest connected region of the part mask (a stray blob elsewhere is not the part)."""
+    far_side_m: float = nonnegative(0.02, hi=10.0)
+    """Drop part pixels on the far side of a depth edge (more than this behind a neighbour in their 3x3 window) that
+    also lie more than this behind the part's median depth: the background a low-resolution mask bleeds onto around
+    a thin part's silhouette; 0 keeps them. The tracked-body mask is not cleaned."""
     use_track: bool = True
     """Return the net's tracked-body channel as the PartMask's track_mask (else the part alone is tracked)."""
     device: str = "cpu"

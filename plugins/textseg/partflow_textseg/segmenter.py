@@ -69,25 +69,34 @@ class TextSegSegmenter(Segmenter):
             return torch.sigmoid(logits)[0].cpu().numpy()
 
     def predict(self, rgb: np.ndarray, depth: np.ndarray | None, task: str) -> Prediction:
-        """The thresholded part (largest region) and tracked-body masks and the confidence, never refused."""
+        """The thresholded part (largest region, far-side pixels dropped) and tracked-body masks and the confidence,
+        never refused."""
         from scipy import ndimage
 
         p: TextSegParams = self.params
         prob = self.probabilities(rgb, depth, task)
-        part = prob[0] > p.threshold
-        if p.largest_component and part.any():
-            labels, n = ndimage.label(part)
+        region = prob[0] > p.threshold
+        if p.largest_component and region.any():
+            labels, n = ndimage.label(region)
             if n > 1:
-                sizes = ndimage.sum_labels(part, labels, index=np.arange(1, n + 1))
-                part = labels == (1 + int(np.argmax(sizes)))
+                sizes = ndimage.sum_labels(region, labels, index=np.arange(1, n + 1))
+                region = labels == (1 + int(np.argmax(sizes)))
+        part = region
+        if depth is not None and p.far_side_m > 0 and region.any():
+            d = np.where(np.isfinite(depth) & (depth > 0), depth, 1e6).astype(np.float32)   # no depth: far
+            # the far side of a silhouette that also lies behind the part itself (a recessed button's cap, at the
+            # part's own depth, is kept)
+            far = (d - ndimage.minimum_filter(d, size=3) > p.far_side_m) & (d > np.median(d[region]) + p.far_side_m)
+            if (region & ~far).any():
+                part = region & ~far
         confidence = float(prob[0][part].mean()) if part.any() else float(prob[0].max())
-        track = (prob[1] > p.threshold) | part
-        if part.any():
+        track = (prob[1] > p.threshold) | region
+        if region.any():
             labels, n = ndimage.label(track)
             if n > 1:   # the tracked body is the region holding the part
-                keep = np.unique(labels[part])
+                keep = np.unique(labels[region])
                 track = np.isin(labels, keep[keep > 0])
-        return Prediction(part, track, confidence, float(prob[0].max()))
+        return Prediction(part, track | part, confidence, float(prob[0].max()))
 
     def segment(self, observation: Observation, task: str) -> PartMask:
         p: TextSegParams = self.params
