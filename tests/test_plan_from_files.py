@@ -43,6 +43,20 @@ def test_the_example_command_writes_the_plan_and_its_picture(tmp_path, capsys):
     assert "plan written to" in capsys.readouterr().out
 
 
+def test_the_example_plans_with_text_seg_instead_of_the_file_mask(tmp_path):
+    """No mask from anywhere but the image and the sentence: the shipped text-seg checkpoint finds a handle-sized part
+    (within 30% of the file mask's area) in the example observation, and the plan turns the door as with the file's
+    mask."""
+    assert plan_files(tmp_path / "t", "--set", "segmenter.name=text-seg") == 0
+    record_ = json.loads((tmp_path / "t" / "plan.json").read_text())
+    assert record_["reliable"] and record_["oracles"] == [] and record_["mask"]["source"].startswith("text-seg")
+    truth = int(read_observation_file(OBSERVATION).part_mask.sum())
+    assert abs(record_["mask"]["area_px"] - truth) <= 0.3 * truth, (record_["mask"]["area_px"], truth)
+    last = np.array(record_["part_poses"][-1])
+    turned = np.degrees(np.arccos((np.trace(last[:3, :3]) - 1) / 2))
+    assert 60 < turned < 100, turned
+
+
 def test_the_example_files_are_small_and_valid():
     item = read_observation_file(OBSERVATION)
     assert item.part_mask is not None and item.track_mask is not None and item.sentence == "open the door"
