@@ -6,11 +6,11 @@ problem is a :class:`TextSegCheckpointError` naming the file."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from partflow_videomodel.checkpoint import atomic_replace as _replace
 
 from partflow.errors import DatasetError
 
@@ -22,12 +22,6 @@ FORMAT = "partflow-textseg"
 
 class TextSegCheckpointError(DatasetError):
     """A text-seg checkpoint folder is missing, truncated, corrupt or does not match the net."""
-
-
-def _replace(tmp: Path, path: Path) -> None:
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def save_model(folder: str | Path, net: Any, extra: dict[str, Any], embeddings: dict[str, np.ndarray]) -> Path:

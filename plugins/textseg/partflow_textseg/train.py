@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 from partflow_videomodel.checkpoint import CheckpointError, check_state_dict
-from partflow_videomodel.train import _atomic_write_text, _ema_update, _plot_loss, ema_decay
+from partflow_videomodel.train import _atomic_write_text, _plot_loss, optimizer_step
 from partflow_videomodel.train_state import (
     MANIFEST,
     load_optimizer,
@@ -195,12 +195,8 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
                 raise FloatingPointError(f"the text-seg loss became {loss.item()} at step {step + 1}; lower --lr")
             for group in opt.param_groups:
                 group["lr"] = lr * lr_factor(step, steps)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            _ema_update(ema_net, net, ema_decay(ema, step))
+            history.append(optimizer_step(opt, loss, net, ema_net, ema, step))
             step += 1
-            history.append(float(loss.detach()))
             if step % checkpoint_every == 0 or step == steps:
                 save(step, elapsed_before + time.perf_counter() - t0)
             if bar is not None:

@@ -33,7 +33,8 @@ class MissingCheckpointError(CheckpointError, FileNotFoundError):
     """A checkpoint folder or one of its files does not exist."""
 
 
-def _atomic_replace(tmp: Path, path: Path) -> None:
+def atomic_replace(tmp: Path, path: Path) -> None:
+    """Flush ``tmp`` to disk and rename it onto ``path`` (a crash leaves the old file or the new one, never half)."""
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, path)
@@ -54,11 +55,11 @@ def save_checkpoint(folder: str | Path, model: Any, config: ModelConfig, extra: 
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     weights_tmp = folder / f".{WEIGHTS_FILE}.tmp"
     save_file(state, str(weights_tmp), metadata={"format": WEIGHTS_FORMAT, "objective": config.objective})
-    _atomic_replace(weights_tmp, folder / WEIGHTS_FILE)
+    atomic_replace(weights_tmp, folder / WEIGHTS_FILE)
     document: dict[str, Any] = config.to_dict() if extra is None else {"model": config.to_dict(), **extra}
     config_tmp = folder / f".{CONFIG_FILE}.tmp"
     config_tmp.write_text(json.dumps(document, indent=2) + "\n")
-    _atomic_replace(config_tmp, folder / CONFIG_FILE)
+    atomic_replace(config_tmp, folder / CONFIG_FILE)
     return folder
 
 

@@ -259,17 +259,17 @@ def save_goal_model(folder: str | Path, net: GoalNet, config: GoalConfig, extra:
     """``folder/model.safetensors`` + ``folder/config.json`` (``{"format", "model": config, **extra}``), atomically."""
     from safetensors.torch import save_file
 
-    from partflow_videomodel.checkpoint import CONFIG_FILE, WEIGHTS_FILE, _atomic_replace
+    from partflow_videomodel.checkpoint import CONFIG_FILE, WEIGHTS_FILE, atomic_replace
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
     tmp = folder / f".{WEIGHTS_FILE}.tmp"
     save_file(state, str(tmp), metadata={"format": GOAL_FORMAT})
-    _atomic_replace(tmp, folder / WEIGHTS_FILE)
+    atomic_replace(tmp, folder / WEIGHTS_FILE)
     tmp = folder / f".{CONFIG_FILE}.tmp"
     tmp.write_text(json.dumps({"format": GOAL_FORMAT, "model": config.to_dict(), **extra}, indent=2) + "\n")
-    _atomic_replace(tmp, folder / CONFIG_FILE)
+    atomic_replace(tmp, folder / CONFIG_FILE)
     return folder
 
 

@@ -44,9 +44,8 @@ from partflow_videomodel.goal import (
 )
 from partflow_videomodel.train import (
     _atomic_write_text,
-    _ema_update,
     _plot_loss,
-    ema_decay,
+    optimizer_step,
     resolve_device,
 )
 from partflow_videomodel.train_state import (
@@ -257,12 +256,8 @@ def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, bat
             loss = goal_loss(net(x.to(dev), t_all[idx].to(dev)), target.to(dev), h_all[idx].to(dev), config)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"the goal-model loss became {loss.item()} at step {step + 1}; lower lr")
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            _ema_update(ema_net, net, ema_decay(ema, step))
+            history.append(optimizer_step(opt, loss, net, ema_net, ema, step))
             step += 1
-            history.append(float(loss.detach()))
             if step % checkpoint_every == 0 or step == steps:
                 save(step, elapsed_before + time.perf_counter() - t0)
             if bar is not None:

@@ -124,6 +124,16 @@ def _ema_update(ema_model: torch.nn.Module, model: torch.nn.Module, decay: float
         e.copy_(b)
 
 
+def optimizer_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, model: torch.nn.Module,
+                   ema_model: torch.nn.Module, ema: float, step: int) -> float:
+    """One update from ``loss`` (the step-th, from 0), then the EMA copy follows the model; the loss value."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    _ema_update(ema_model, model, ema_decay(ema, step))
+    return float(loss.detach())
+
+
 def _atomic_write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
@@ -387,12 +397,8 @@ def train(config: ModelConfig, data_dir: str | Path, out_dir: str | Path, steps:
                                   reference=reference_all[idx] if reference_all is not None else None)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"the training loss became {loss.item()} at step {step + 1}; lower lr")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            _ema_update(ema_model, model, ema_decay(ema, step))
+            value = optimizer_step(optimizer, loss, model, ema_model, ema, step)
             step += 1
-            value = float(loss.detach())
             history.append(value)
             if step % checkpoint_every == 0 or step == steps:
                 save(step, elapsed_before + time.perf_counter() - t0)

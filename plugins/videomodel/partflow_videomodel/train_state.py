@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
 import secrets
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import Any
 import torch
 
 from partflow_videomodel.checkpoint import CheckpointError
+from partflow_videomodel.checkpoint import atomic_replace as _replace
 
 MANIFEST = "checkpoint.json"
 """The training checkpoint's manifest (the file a resuming run looks for)."""
@@ -54,12 +54,6 @@ def _digest(path: Path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _replace(tmp: Path, path: Path) -> None:
-    with open(tmp, "rb") as fh:  # on disk before the rename makes it visible
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def save_state(out_dir: str | Path, document: dict[str, Any], tensors: dict[str, torch.Tensor]) -> Path:
