@@ -294,7 +294,27 @@ def test_appearance_current_moves_this_part_by_the_demos_motion(yawed_demo, appe
         assert np.median(np.abs(video.depth[-1][on] - truth_depth[on])) < 0.005
 
 
-def test_appearance_current_needs_recorded_part_poses(tmp_path):
+@pytest.mark.parametrize("carry", [True, False])
+def test_carry_tracked_moves_the_drawer_front_with_its_handle(yawed_demo, carry):
+    """The demo's masks hold the handle alone; with carry_tracked the drawer front around it (the tracked region)
+    is moved by the demo's recorded motion too, so the last frame's front stands where the pulled drawer's does."""
+    from partflow_registration.retrieval import RetrievalGenerator
+
+    rgb, depth, mask = _render(_drawer(0.0, 0.0)[0], part=1)
+    front = _render(_drawer(0.0, 0.0)[0], part=0)[2]
+    obs = Observation(rgb=rgb, depth=depth, intrinsics=K, world_from_camera=_camera(), camera="front")
+    video = RetrievalGenerator(RetrievalParams(data=str(yawed_demo), carry_tracked=carry)).generate(
+        obs, "pull the drawer", PartMask(mask=mask, source="test", track_mask=front | mask))
+    _, truth_depth, truth_front = _render(_drawer(0.0, 0.15)[0], part=0)
+    on = truth_front & ~video.masks[-1]
+    error = np.median(np.abs(video.depth[-1][on] - truth_depth[on]))
+    assert (error < 0.005) if carry else (error > 0.1)
+    np.testing.assert_array_equal(video.masks[-1].any(), True)  # the mask stays the handle's
+    assert video.masks[-1].sum() < 0.2 * truth_front.sum()
+
+
+@pytest.mark.parametrize("option", [{"appearance": "current"}, {"carry_tracked": True}])
+def test_appearance_current_and_carry_tracked_need_recorded_part_poses(tmp_path, option):
     from partflow_registration.retrieval import RetrievalGenerator
 
     from partflow.dataset import Clip, write_clip
@@ -307,9 +327,10 @@ def test_appearance_current_needs_recorded_part_poses(tmp_path):
     write_clip(tmp_path / "slide" / "front" / "seed_00100.h5", clip)
     rgb, depth, mask = rendered[0]
     obs = Observation(rgb=rgb, depth=depth, intrinsics=K, world_from_camera=_camera(), camera="front")
-    with pytest.raises(DatasetError, match="holds no part poses"):
-        RetrievalGenerator(RetrievalParams(data=str(tmp_path), appearance="current")).generate(
-            obs, "pull the drawer", PartMask(mask=mask, source="test"))
+    front = _render(_drawer(0.0, 0.0)[0], part=0)[2]
+    with pytest.raises(DatasetError, match=f"{next(iter(option))}.*holds no part poses"):
+        RetrievalGenerator(RetrievalParams(data=str(tmp_path), **option)).generate(
+            obs, "pull the drawer", PartMask(mask=mask, source="test", track_mask=front | mask))
 
 
 def _door_front(width: float, handle_y: float = -0.08) -> tuple[np.ndarray, np.ndarray]:

@@ -143,6 +143,12 @@ class RetrievalParams:
     hinge_bend: bool = False
     """With a goal, bend a demo whose part turns about one fixed axis (a door) by scaling its rotation angle (the part
     stays on its arc), instead of the straight shift used for other motions."""
+    carry_tracked: bool = False
+    """Also move the rest of the tracked region (``PartMask.track_mask`` less the part: the door around its handle) by
+    the demo's recorded part motion (its ``part_poses``, aligned and bent as the part) and splat it under the part in
+    each frame. The demos' masks hold the part alone, so without it a door's handle swings in the video while the door
+    stays shut, and a tracker's queries on the door find the closed door's depth and are dropped (a turning handle,
+    seen edge-on, then leaves a fit on a handful of points). Needs clips with recorded part poses."""
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -414,19 +414,19 @@ class RetrievalGenerator(VideoGenerator):
         return scene_hinge(hinge, demo_edge, here_edge, normal, here)
 
     @staticmethod
-    def _carried_part(observation: Observation, mask: PartMask, clip: Any, align: YawAlignment,
-                      hinge: Hinge | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For ``appearance = "current"``: the demo's part displacements moved by ``align`` (A T_k T_0^-1 A^-1, one
-        4x4 per demo frame), or with ``hinge`` the turns about it by the demo's angles; the current part's frame-0
-        world points and their colours."""
+    def _carried_region(observation: Observation, region: np.ndarray, clip: Any, align: YawAlignment,
+                        hinge: Hinge | None = None, why: str = "appearance = 'current'",
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The demo's part displacements moved by ``align`` (A T_k T_0^-1 A^-1, one 4x4 per demo frame), or with
+        ``hinge`` the turns about it by the demo's angles; the frame-0 world points of the observation's ``region``
+        (valid depth only) and their colours. ``why`` names the option that needs the demo's part poses."""
         if clip.part_poses is None:
-            raise DatasetError(f"retrieval: appearance = 'current' carries the current part by the demo's recorded part "
-                               f"motion, but {clip.path} holds no part poses; record the demos again or set "
-                               f"appearance = 'demo'")
+            raise DatasetError(f"retrieval: {why} carries the current frame by the demo's recorded part motion, but "
+                               f"{clip.path} holds no part poses; record the demos again or turn {why} off")
         poses = np.asarray(clip.part_poses, dtype=np.float64)
         a = align.matrix
         motions = a @ poses @ np.linalg.inv(poses[0]) @ np.linalg.inv(a) if hinge is None else hinge_turns(hinge)
-        keep = mask.mask & np.isfinite(observation.depth) & (observation.depth > 0)
+        keep = region & np.isfinite(observation.depth) & (observation.depth > 0)
         points = depth_to_points(observation.depth, observation.intrinsics, observation.world_from_camera, mask=keep)
         return motions, points, observation.rgb[keep]
 
@@ -434,7 +434,8 @@ class RetrievalGenerator(VideoGenerator):
                       align: YawAlignment, bend: Callable[[np.ndarray, int, int], np.ndarray],
                       hinge: Hinge | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The video: frame 0 is the observation; frame i splats the demo's part of its frame ``picks[i]`` (moved by
-        ``align``, then by ``bend(points, i, picks[i])``) into the observation."""
+        ``align``, then by ``bend(points, i, picks[i])``) into the observation, over the carried rest of the tracked
+        region with ``carry_tracked``. The masks are the part's covered pixels."""
         p: RetrievalParams = self.params
         n = len(picks) - 1
         h, w = observation.shape
@@ -442,9 +443,18 @@ class RetrievalGenerator(VideoGenerator):
         depth = np.empty((n + 1, h, w), dtype=np.float32)
         masks = np.zeros((n + 1, h, w), dtype=bool)
         rgb[0], depth[0], masks[0] = observation.rgb, observation.depth, mask.mask
-        carried = self._carried_part(observation, mask, clip, align, hinge) if p.appearance == "current" else None
+        carried = (self._carried_region(observation, mask.mask, clip, align, hinge)
+                   if p.appearance == "current" else None)
+        body = None
+        if p.carry_tracked and mask.track_mask is not None and (mask.track_mask & ~mask.mask).any():
+            body = self._carried_region(observation, mask.track_mask & ~mask.mask, clip, align, hinge,
+                                        why="carry_tracked")
         for i, j in enumerate(picks[1:], start=1):
             rgb[i], depth[i] = observation.rgb, observation.depth
+            if body is not None:
+                motion = body[0][j]
+                splat(bend(body[1] @ motion[:3, :3].T + motion[:3, 3], i, j), body[2], rgb[i], depth[i],
+                      observation.intrinsics, observation.world_from_camera, "always", p.fill_holes)
             if carried is not None:
                 motion, here, colours = carried[0][j], carried[1], carried[2]
                 points = bend(here @ motion[:3, :3].T + motion[:3, 3], i, j)

@@ -45,7 +45,8 @@ class GoalRetrievalVideoGenerator(VideoGenerator):
                                                             hinge_bend=params.hinge_bend,
                                                             appearance=params.appearance,
                                                             hinge_from_scene=params.hinge_from_scene,
-                                                            scene_goal_refine=params.scene_goal_refine))
+                                                            scene_goal_refine=params.scene_goal_refine,
+                                                            carry_tracked=params.carry_tracked))
 
     def generate(self, observation: Observation, task: str, mask: PartMask) -> RGBDVideo:
         if mask.mask.shape != observation.shape:

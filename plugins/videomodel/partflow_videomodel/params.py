@@ -145,6 +145,9 @@ class GoalRetrievalGeneratorParams:
     """Move a door demo's hinge onto the current door's edge (the retrieval generator's ``hinge_from_scene``)."""
     scene_goal_refine: bool = False
     """Refine the scene goal by the target's centroid (the retrieval generator's ``scene_goal_refine``)."""
+    carry_tracked: bool = False
+    """Move the rest of the tracked region (the door around its handle) with the part (the retrieval generator's
+    ``carry_tracked``)."""
 
     def __post_init__(self) -> None:
         check_fields(self)
