@@ -495,15 +495,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train_goal)
 
     p = sub.add_parser("train-seg", help="train the text-seg segmenter (plugins/textseg) on labelled frames (resumable)",
-                       description="Train text-seg: frame 0 of the suite's tasks x cameras x --seeds, labelled with "
-                                   "the part's and the tracked body's masks from the simulator, and later frames of "
-                                   "the clips under --data (part masks), each with a training sentence of its task "
-                                   "(plugins/textseg/partflow_textseg/sentences.toml). Seeds 0-29 are refused. Writes "
+                       description="Train text-seg: frame 0 of each suite's tasks x cameras x --seeds, labelled "
+                                   "with the part's and the tracked body's masks from the simulator, and later frames "
+                                   "of the clips under --data (part masks), each with a training sentence of its task "
+                                   "(plugins/textseg/partflow_textseg/sentences.toml); each suite gets a share of the "
+                                   "draws (--suite-weights). Seeds 0-29 are refused. Writes "
                                    "DIR/model.safetensors (EMA), embeddings.safetensors, config.json, loss.png, "
                                    "train_log.json and checkpoint.json + checkpoint-*.safetensors (rerun resumes).")
-    p.add_argument("--suite", default="metaworld", help="suite whose scenes are labelled (default metaworld)")
+    p.add_argument("--suite", action="append", default=[],
+                   help="suite(s) whose scenes are labelled: comma-separated and/or repeatable, e.g. "
+                        "metaworld,kitchen,tabletop (default metaworld)")
     p.add_argument("--seeds", default="100-159", help="seeds of the labelled frame-0 scenes (default 100-159)")
     p.add_argument("--data", action="append", default=[], help="a folder of recorded clips (repeatable)")
+    p.add_argument("--clips-per-camera", type=int, default=0, metavar="N",
+                   help="read only the first N clips (lowest seeds) of each task x camera of every --data folder "
+                        "(default 0: all)")
+    p.add_argument("--clip-frames", default="4,8,12,16", help="frames of each clip to train on (default 4,8,12,16)")
+    p.add_argument("--suite-weights", default="",
+                   help="each suite's share of the draws, e.g. metaworld=2,kitchen=1,tabletop=1 (default: in "
+                        "proportion to the square root of its frame count)")
+    p.add_argument("--track-dice", type=float, default=1.0,
+                   help="weight of the tracked body's soft Dice loss term (default 1.0; 0 = BCE only)")
     p.add_argument("--steps", type=positive_int, default=2000, help="training steps (default 2000)")
     p.add_argument("--batch-size", type=positive_int, default=8, help="frames per step (default 8)")
     p.add_argument("--lr", type=float, default=2e-3, help="AdamW learning rate (default 2e-3)")

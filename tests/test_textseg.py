@@ -18,7 +18,7 @@ from partflow_textseg.params import TextSegParams
 from partflow_textseg.report import iou
 from partflow_textseg.segmenter import TextSegSegmenter
 from partflow_textseg.sentences import load_sentences, normalise
-from partflow_textseg.train import seg_loss, train_seg
+from partflow_textseg.train import draw_probabilities, gather_examples, seg_loss, soft_dice, suite_shares, train_seg
 
 from partflow.errors import DatasetError, InputError, LowConfidenceMaskError, PlanningError
 from partflow.interfaces import Segmenter
@@ -96,6 +96,91 @@ def test_bad_images_and_configs_are_named():
         SegConfig(width=30, height=24)
     with pytest.raises(InputError, match="unknown"):
         SegConfig.from_dict({**TINY, "depth": 3})
+
+
+def test_track_dice_term_learns_a_thin_tracked_body():
+    """On one image whose tracked body is a thin ring around the part, the track channel's soft Dice falls as the
+    net overfits it, and ends lower with the Dice term than with BCE alone."""
+    config = SegConfig(**TINY)
+    rgb, depth, mask = _scene()
+    ring = np.zeros_like(mask)
+    ring[10:34, 16:44] = True
+    ring[12:32, 18:42] = False
+    ring |= mask
+    rgb[ring & ~mask] = (40, 200, 40)
+    small = make_example(rgb, depth, mask, ring, config.height, config.width)
+    x = torch.from_numpy(encode_image(rgb, depth, config))[None]
+    part, track = (torch.from_numpy(a.astype(np.float32) / 255)[None] for a in small[2:])
+    e = torch.from_numpy(_vec(0))[None]
+    final = {}
+    for weight in (0.0, 1.0):
+        torch.manual_seed(0)
+        net = TextSegNet(config)
+        opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+        with torch.no_grad():
+            start = soft_dice(net(x, e)[:, 1], track).item()
+        for _ in range(60):
+            loss = seg_loss(net(x, e), part, track, torch.tensor([True]), track_dice=weight)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            final[weight] = soft_dice(net(x, e)[:, 1], track).item()
+        assert final[weight] < start
+    assert final[1.0] < final[0.0] - 0.02 and final[1.0] < 0.15
+
+
+def test_suite_shares_and_draws():
+    suites = ["metaworld"] * 400 + ["kitchen"] * 25 + ["tabletop"] * 100
+    shares = suite_shares(suites)
+    assert shares == pytest.approx({"metaworld": 20 / 35, "kitchen": 5 / 35, "tabletop": 10 / 35}, abs=1e-5)
+    p = draw_probabilities(suites, shares)
+    assert p.sum() == pytest.approx(1.0) and p[400:425].sum() == pytest.approx(shares["kitchen"])
+    assert suite_shares(suites, {"metaworld": 2, "kitchen": 1, "tabletop": 1})["metaworld"] == pytest.approx(0.5)
+    with pytest.raises(DatasetError, match="every suite"):
+        suite_shares(suites, {"metaworld": 1, "kitchen": 1})
+
+
+def test_dedupe_and_first_clips():
+    from pathlib import Path
+
+    from partflow_textseg.data import dedupe, first_clips
+
+    rgb, depth, mask = _scene()
+    row = make_example(rgb, depth, mask, mask, 24, 32)
+    other = make_example(rgb, depth, ~mask, ~mask, 24, 32)
+    ex = Examples(*(np.stack([a, a, b]) for a, b in zip(row, other)), np.ones(3, bool), ["kitchen"] * 3,
+                  ["sliding-door"] * 3, ["seed 100", "seed 101", "seed 100 b"])
+    kept = dedupe(ex)
+    assert len(kept) == 2 and kept.sources == ["seed 100", "seed 100 b"]
+    paths = [Path(f"d/{t}/{c}/seed_{s:05d}.h5") for t in ("a", "b") for c in ("x", "y") for s in (102, 100, 101)]
+    first = first_clips(paths, 2)
+    assert len(first) == 8 and all(p.name != "seed_00102.h5" for p in first)
+    assert first_clips(paths, 0) == paths
+
+
+def test_gather_examples_from_two_suites(tmp_path, monkeypatch):
+    """train-seg's gathering on a tiny setting: two suites' frame 0 (part + tracked body) in one set, each suite's
+    frames cached apart and read back without building the suite again; seeds 0-29 refused."""
+    from partflow_textseg import train
+
+    from partflow.errors import ConfigError
+
+    cfg = SegConfig(**TINY)
+    ex, meta = gather_examples(["testscene", "tabletop"], [100], [], cfg, tmp_path, progress=False)
+    assert set(ex.suites) == {"testscene", "tabletop"} and ex.has_track.all() and ex.rgb.shape[1:] == (24, 32, 3)
+    assert meta["suites"] == ["testscene", "tabletop"] and meta["seeds"] == [100]
+    assert meta["frames"]["tabletop"] == {"frame0": 8, "clip_frames": 0}           # 4 tasks x 2 cameras
+    assert len(list(tmp_path.glob("examples-cache-*.npz"))) == 2
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("the cache was not used")
+
+    monkeypatch.setattr(train, "suite_frames", no_build)
+    again, _ = gather_examples(["testscene", "tabletop"], [100], [], cfg, tmp_path, progress=False)
+    assert again.sources == ex.sources and np.array_equal(again.part, ex.part)
+    with pytest.raises(ConfigError, match="never used"):
+        gather_examples(["tabletop"], [29, 100], [], cfg, tmp_path, progress=False)
 
 
 def test_overfits_one_image():
@@ -218,13 +303,23 @@ def test_planner_hands_ground_truth_only_to_oracles(oracle):
 
 
 def test_sentence_file_split():
+    from partflow_kitchen.tasks import TASKS as KITCHEN
     from partflow_metaworld.tasks import TASKS
+    from partflow_tabletop.layout import make_layout
+    from partflow_tabletop.suite import TabletopSuite
 
     sentences = load_sentences()
     for name, spec in TASKS.items():
         entry = sentences[("metaworld", name)]
         assert entry.train[0] == normalise(spec.sentence), name
         assert entry.heldout, f"{name} has no held-out paraphrase"
+    for name, spec in KITCHEN.items():                  # every kitchen task, its own sentence first
+        entry = sentences[("kitchen", name)]
+        assert entry.train[0] == normalise(spec.sentence) and len(entry.heldout) >= 2, name
+    for name in TabletopSuite().tasks:                  # seed 0's sentence first, every seed's sentence trained on
+        entry = sentences[("tabletop", name)]
+        assert entry.train[0] == normalise(make_layout(name, 0).sentence) and len(entry.heldout) >= 2, name
+        assert {normalise(make_layout(name, s).sentence) for s in range(100, 120)} <= set(entry.train), name
     every_train = {s for e in sentences.values() for s in e.train}
     leaked = {s for e in sentences.values() for s in e.heldout} & every_train
     assert not leaked, f"held-out paraphrases also trained on: {sorted(leaked)}"

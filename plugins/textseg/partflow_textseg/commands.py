@@ -25,14 +25,32 @@ def train_seg_command(args: argparse.Namespace) -> int:
     config = SegConfig(width=width, height=height, channels=[int(c) for c in args.channels.split(",")])
     out = Path(args.out)
     cache = Path(args.cache) if args.cache else out
-    examples, meta = gather_examples(args.suite, seeds, [d for d in args.data if d], config, cache,
-                                     progress=not args.no_progress)
+    suites = _names(args.suite) or ["metaworld"]
+    if args.clips_per_camera < 0 or not args.track_dice >= 0:
+        raise ConfigError("--clips-per-camera and --track-dice must not be negative")
+    try:
+        frames = [int(t) for t in args.clip_frames.split(",") if t.strip()]
+        weights = {k.strip(): float(v) for k, v in (w.split("=") for w in _names([args.suite_weights]))}
+    except ValueError:
+        raise ConfigError(f"--clip-frames must be integers (e.g. 4,8,12,16) and --suite-weights SUITE=WEIGHT pairs "
+                          f"(e.g. metaworld=2,kitchen=1), got {args.clip_frames!r} / {args.suite_weights!r}") from None
+    examples, meta = gather_examples(suites, seeds, [d for d in args.data if d], config, cache,
+                                     progress=not args.no_progress, clips_per_camera=args.clips_per_camera,
+                                     clip_frames=frames)
     log = train_seg(examples, out, steps=args.steps, batch_size=args.batch_size, lr=args.lr, config=config,
-                    progress=not args.no_progress, data_summary=meta)
+                    progress=not args.no_progress, data_summary=meta, track_dice=args.track_dice,
+                    suite_weights=weights or None)
+    per_suite = ", ".join(f"{s} {n['frame0']} frame-0 + {n['clip_frames']} clip" for s, n in meta["frames"].items())
+    print(f"frames per suite: {per_suite}")
     print(f"trained text-seg for {log['steps']} steps on {log['examples']} frames ({log['with_track_mask']} with the "
           f"tracked body's mask) in {log['wall_time_s']:.1f} s; last loss {log['final_loss_mean50']:.4f}. Outputs: "
           f"{out}/model.safetensors, embeddings.safetensors, config.json, loss.png, train_log.json, checkpoint.json")
     return 0
+
+
+def _names(values: list[str]) -> list[str]:
+    """Comma-separated and repeated option values as one list (blanks dropped)."""
+    return [v.strip() for value in values for v in value.split(",") if v.strip()]
 
 
 def seg_report_command(args: argparse.Namespace) -> int:

@@ -7,7 +7,11 @@ Two sources:
   (``Scene.tracked_ids``, united with the part as ``sim-mask`` returns it). Recorded clips hold only the part's mask,
   hence this step;
 * recorded clips (:func:`clip_examples`, ``partflow record``): later frames of each demonstration, the part moved
-  (the scenes a replan sees), with the part's mask only (the track channel is not trained on them).
+  (the scenes a replan sees), with the part's mask only (the track channel is not trained on them); optionally only
+  the first clips (lowest seeds) of each task x camera, for a big folder.
+
+Several suites' examples are joined with :meth:`Examples.concat`; :func:`dedupe` drops repeated frames (a suite whose
+frame 0 does not depend on the seed, as Franka Kitchen's, gives the same picture for every seed).
 
 The evaluation seeds (0-24) and the held-out seg-report seeds (25-29) are refused: they are never read for training.
 Examples are stored at the net's resolution: RGB uint8, depth float16 (raw metres), soft masks uint8 (area fraction
@@ -149,13 +153,27 @@ def suite_examples(suite, suite_name: str, seeds: Collection[int], height: int, 
     return _pack(rows, suites, names, sources, has)
 
 
+def first_clips(paths: Sequence[Path], per_camera: int) -> list[Path]:
+    """The first ``per_camera`` clips (in sorted order: lowest seeds first) of each ``<task>/<camera>`` folder of
+    ``paths``; ``0`` keeps every clip."""
+    if per_camera <= 0:
+        return list(paths)
+    kept: dict[Path, int] = {}
+    out = []
+    for path in sorted(paths):
+        if kept.get(path.parent, 0) < per_camera:
+            kept[path.parent] = kept.get(path.parent, 0) + 1
+            out.append(path)
+    return out
+
+
 def clip_examples(data_dir: str | Path, height: int, width: int, frames: Sequence[int] = (4, 8, 12, 16),
-                  tasks: Collection[str] = (), progress: bool = True) -> Examples:
-    """Frames ``frames`` of every recorded clip under ``data_dir`` (part mask only); clips of forbidden seeds are
-    refused."""
+                  tasks: Collection[str] = (), progress: bool = True, per_camera: int = 0) -> Examples:
+    """Frames ``frames`` of the recorded clips under ``data_dir`` (part mask only; with ``per_camera`` > 0 only the
+    first that many of each task x camera); clips of forbidden seeds are refused."""
     from partflow.dataset import list_clips, read_clip, read_clip_header
 
-    paths = list_clips(Path(data_dir))
+    paths = first_clips(list_clips(Path(data_dir)), per_camera)
     if not paths:
         raise DatasetError(f"{data_dir} holds no recorded clip (<task>/<camera>/seed_*.h5)")
     rows, suites, names, sources, has = [], [], [], [], []
@@ -180,3 +198,24 @@ def clip_examples(data_dir: str | Path, height: int, width: int, frames: Sequenc
             sources.append(f"{path}#frame {t}")
             has.append(False)
     return _pack(rows, suites, names, sources, has)
+
+
+def dedupe(ex: Examples) -> Examples:
+    """``ex`` without repeated frames: a frame whose suite, task, image, depth and masks equal an earlier one's is
+    dropped (the first, with its source, is kept)."""
+    import hashlib
+
+    seen: set[str] = set()
+    keep = []
+    for i in range(len(ex)):
+        h = hashlib.sha256(f"{ex.suites[i]}/{ex.tasks[i]}/{bool(ex.has_track[i])}".encode())
+        for a in (ex.rgb, ex.depth, ex.part, ex.track):
+            h.update(np.ascontiguousarray(a[i]).tobytes())
+        if h.hexdigest() not in seen:
+            seen.add(h.hexdigest())
+            keep.append(i)
+    if len(keep) == len(ex):
+        return ex
+    k = np.asarray(keep, int)
+    return Examples(ex.rgb[k], ex.depth[k], ex.part[k], ex.track[k], ex.has_track[k], [ex.suites[i] for i in keep],
+                    [ex.tasks[i] for i in keep], [ex.sources[i] for i in keep])

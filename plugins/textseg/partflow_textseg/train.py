@@ -1,13 +1,16 @@
 """``partflow train-seg``: train the text-seg net on labelled frames (:mod:`partflow_textseg.data`).
 
-Each step draws examples, a random *training* sentence of each example's task (``sentences.toml``; held-out
-paraphrases are never embedded here), shifts each frame by a few pixels and jitters its colours, and minimises a
-soft-target BCE on both channels (the track channel only where the example knows the tracked body) plus a Dice loss
-on the part. EMA weights, a training checkpoint every ``checkpoint_every`` steps (``checkpoint.json`` +
-``checkpoint-*.safetensors`` through partflow-videomodel's :mod:`~partflow_videomodel.train_state`: atomic, no pickle)
-and resume come from the same helpers ``partflow train`` and ``partflow train-goal`` use. The labelled frames are
-cached in ``examples-cache.npz`` + ``examples-cache.json`` beside the run (numbers and JSON; read with
-``allow_pickle=False``), so a resumed run does not render them again.
+Each step draws examples (each suite its share of the draws, :func:`suite_shares`: by default in proportion to the
+square root of its frame count, so a small suite is not drowned by a big one), a random *training* sentence of each
+example's task (``sentences.toml``; held-out paraphrases are never embedded here), shifts each frame by a few pixels
+and jitters its colours, and minimises a soft-target BCE on both channels plus a soft Dice (soft IoU) loss on each
+(the track channel's terms only where the example knows the tracked body; its Dice weighted ``track_dice``, so a thin
+or small tracked body, the assembly's ring, is not left out for the sake of the background). EMA weights, a
+training checkpoint every ``checkpoint_every`` steps (``checkpoint.json`` + ``checkpoint-*.safetensors`` through
+partflow-videomodel's :mod:`~partflow_videomodel.train_state`: atomic, no pickle) and resume come from the same
+helpers ``partflow train`` and ``partflow train-goal`` use. The labelled frames are cached per source (each suite's
+frame-0 scenes, each clip folder) in ``examples-cache-<key>.npz`` + ``.json`` beside the run (numbers and JSON; read
+with ``allow_pickle=False``), so a resumed run, or one adding a suite, does not render them again.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import copy
 import hashlib
 import json
 import time
-from collections.abc import Collection
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -47,22 +50,23 @@ CHECKPOINT_VERSION = 1
 CACHE = "examples-cache"
 
 
-def save_examples(out_dir: Path, ex: Examples, meta: dict[str, Any]) -> None:
-    tmp = out_dir / f".{CACHE}.npz.tmp"
+def save_examples(out_dir: Path, ex: Examples, meta: dict[str, Any], name: str = CACHE) -> None:
+    """Write ``ex`` as ``name.npz`` (arrays) + ``name.json`` (``meta``, suites, tasks, sources), each atomically."""
+    tmp = out_dir / f".{name}.npz.tmp"
     with open(tmp, "wb") as fh:
         np.savez(fh, rgb=ex.rgb, depth=ex.depth, part=ex.part, track=ex.track, has_track=ex.has_track)
-    tmp.replace(out_dir / f"{CACHE}.npz")
-    _atomic_write_text(out_dir / f"{CACHE}.json", json.dumps({**meta, "suites": ex.suites, "tasks": ex.tasks,
-                                                              "sources": ex.sources}) + "\n")
+    tmp.replace(out_dir / f"{name}.npz")
+    _atomic_write_text(out_dir / f"{name}.json", json.dumps({**meta, "suites": ex.suites, "tasks": ex.tasks,
+                                                             "sources": ex.sources}) + "\n")
 
 
-def load_examples(out_dir: Path, meta: dict[str, Any]) -> Examples | None:
-    """The cached examples when they were made with the same ``meta`` (else ``None``)."""
+def load_examples(out_dir: Path, meta: dict[str, Any], name: str = CACHE) -> Examples | None:
+    """The cached examples ``name`` when they were made with the same ``meta`` (else ``None``)."""
     try:
-        doc = json.loads((out_dir / f"{CACHE}.json").read_text())
+        doc = json.loads((out_dir / f"{name}.json").read_text())
         if {k: doc.get(k) for k in meta} != meta:
             return None
-        with np.load(out_dir / f"{CACHE}.npz", allow_pickle=False) as z:
+        with np.load(out_dir / f"{name}.npz", allow_pickle=False) as z:
             arrays = [z[k] for k in ("rgb", "depth", "part", "track", "has_track")]
     except (OSError, ValueError, KeyError):
         return None
@@ -74,16 +78,46 @@ def _fingerprint(ex: Examples) -> str:
     return hashlib.sha256("\n".join(ex.sources).encode()).hexdigest()
 
 
-def seg_loss(logits: torch.Tensor, part: torch.Tensor, track: torch.Tensor, has_track: torch.Tensor) -> torch.Tensor:
-    """Soft BCE on both channels (track only where known) + soft Dice on the part channel."""
+def soft_dice(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per-image soft Dice loss ``1 - (2 |p t| + 1) / (|p| + |t| + 1)`` of ``(N, H, W)`` logits against soft targets
+    in [0, 1]: the IoU-like term, which weighs a small mask as much as a big one."""
+    p = torch.sigmoid(logits)
+    inter = (p * target).sum(dim=(1, 2))
+    return 1 - (2 * inter + 1) / (p.sum(dim=(1, 2)) + target.sum(dim=(1, 2)) + 1)
+
+
+def seg_loss(logits: torch.Tensor, part: torch.Tensor, track: torch.Tensor, has_track: torch.Tensor,
+             track_dice: float = 1.0) -> torch.Tensor:
+    """Soft BCE + soft Dice on the part channel, and on the track channel, where the tracked body is known, soft BCE
+    (weight 0.5) + ``track_dice`` x soft Dice."""
     bce_part = F.binary_cross_entropy_with_logits(logits[:, 0], part)
     per = F.binary_cross_entropy_with_logits(logits[:, 1], track, reduction="none").mean(dim=(1, 2))
     w = has_track.float()
-    bce_track = (per * w).sum() / w.sum().clamp(min=1.0)
-    p = torch.sigmoid(logits[:, 0])
-    inter = (p * part).sum(dim=(1, 2))
-    dice = 1 - (2 * inter + 1) / (p.sum(dim=(1, 2)) + part.sum(dim=(1, 2)) + 1)
-    return bce_part + 0.5 * bce_track + dice.mean()
+    per = 0.5 * per + (track_dice * soft_dice(logits[:, 1], track) if track_dice else 0.0)
+    return bce_part + soft_dice(logits[:, 0], part).mean() + (per * w).sum() / w.sum().clamp(min=1.0)
+
+
+def suite_shares(suites: Sequence[str], weights: dict[str, float] | None = None) -> dict[str, float]:
+    """Each suite's share of the training draws (summing to 1): ``weights`` (every suite of ``suites`` named, > 0)
+    normalised, or by default in proportion to the square root of the suite's frame count."""
+    counts = {s: suites.count(s) for s in sorted(set(suites))}
+    if weights:
+        missing = sorted(set(counts) - set(weights))
+        if missing or any(not weights[s] > 0 for s in counts):
+            raise DatasetError(f"suite weights {weights} must give every suite of the data ({', '.join(counts)}) a "
+                               "positive weight")
+        raw = {s: float(weights[s]) for s in counts}
+    else:
+        raw = {s: float(np.sqrt(n)) for s, n in counts.items()}
+    total = sum(raw.values())
+    return {s: round(v / total, 6) for s, v in raw.items()}
+
+
+def draw_probabilities(suites: Sequence[str], shares: dict[str, float]) -> np.ndarray:
+    """Per example, the probability of drawing it: its suite's share split evenly over the suite's examples."""
+    counts = {s: suites.count(s) for s in set(suites)}
+    p = np.asarray([shares[s] / counts[s] for s in suites], np.float64)
+    return p / p.sum()
 
 
 def _augment(x: np.ndarray, masks: np.ndarray, rng: np.random.Generator, max_shift: int) -> tuple[np.ndarray, ...]:
@@ -110,9 +144,11 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
               ema: float = 0.995, checkpoint_every: int = 100, max_shift: int = 6, embed_noise: float = 0.05,
               config: SegConfig | None = None, sentences: dict[tuple[str, str], TaskSentences] | None = None,
               seed: int = 0, progress: bool = True, data_summary: dict[str, Any] | None = None,
-              encoder: SentenceEncoder | None = None) -> dict[str, Any]:
+              encoder: SentenceEncoder | None = None, track_dice: float = 1.0,
+              suite_weights: dict[str, float] | None = None) -> dict[str, Any]:
     """Train on ``examples`` into ``out_dir`` (resuming its checkpoint when it is of the same run); returns the log.
-    ``encoder`` embeds the training sentences (default: the MiniLM encoder, loaded once here)."""
+    ``encoder`` embeds the training sentences (default: the MiniLM encoder, loaded once here); ``track_dice`` weighs
+    the track channel's Dice term; ``suite_weights`` set the suites' shares of the draws (:func:`suite_shares`)."""
     config = config or SegConfig()
     sentences = sentences if sentences is not None else load_sentences()
     out_dir = Path(out_dir)
@@ -128,6 +164,8 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
     vectors = dict(zip(all_train, encoder.encode(all_train)))
     table = {k: np.stack([vectors[s] for s in v]) for k, v in train_sentences.items()}
     ex_key = [(s, t) for s, t in zip(examples.suites, examples.tasks)]
+    shares = suite_shares(examples.suites, suite_weights)
+    draw = draw_probabilities(examples.suites, shares)
 
     torch.manual_seed(seed)
     net = TextSegNet(config).train()
@@ -138,6 +176,7 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
     rng = np.random.default_rng(seed)
     args = json.loads(json.dumps({"steps": steps, "batch_size": batch_size, "lr": lr, "ema": ema,
                                   "max_shift": max_shift, "embed_noise": embed_noise, "seed": seed,
+                                  "track_dice": track_dice, "suite_shares": shares,
                                   "config": config.to_dict(), "sentences": {f"{s}/{t}": v for (s, t), v in
                                                                            train_sentences.items()}}))
     data_id = _fingerprint(examples)
@@ -176,7 +215,7 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
     step = start
     try:
         while step < steps:
-            idx = rng.integers(0, len(examples), size=batch_size)
+            idx = rng.choice(len(examples), size=batch_size, p=draw)
             xs, ms, es = [], [], []
             for i in idx:
                 x = normalise_input(examples.rgb[i], examples.depth[i].astype(np.float32))
@@ -190,7 +229,7 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
             x = torch.from_numpy(np.stack(xs))
             m = torch.from_numpy(np.stack(ms))
             e = torch.from_numpy(np.stack(es).astype(np.float32))
-            loss = seg_loss(net(x, e), m[:, 0], m[:, 1], torch.from_numpy(examples.has_track[idx]))
+            loss = seg_loss(net(x, e), m[:, 0], m[:, 1], torch.from_numpy(examples.has_track[idx]), track_dice)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"the text-seg loss became {loss.item()} at step {step + 1}; lower --lr")
             for group in opt.param_groups:
@@ -207,6 +246,7 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
             bar.close()
     wall = elapsed_before + time.perf_counter() - t0
     log = {"examples": len(examples), "with_track_mask": int(examples.has_track.sum()),
+           "examples_per_suite": {s: examples.suites.count(s) for s in shares},
            "tasks": [f"{s}/{t}" for s, t in keys], "steps": step,
            **{k: v for k, v in args.items() if k not in ("config", "sentences")},
            "weights": "EMA", "wall_time_s": round(wall, 1), "parameters": sum(p.numel() for p in net.parameters()),
@@ -218,33 +258,62 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
     return log
 
 
-def gather_examples(suite_name: str, seeds: Collection[int], data_dirs: Collection[str | Path], config: SegConfig,
-                    cache_dir: Path, progress: bool = True) -> tuple[Examples, dict[str, Any]]:
-    """Labelled frames of ``suite_name`` on ``seeds`` (frame 0, part + tracked body) and of the clips under
-    ``data_dirs`` (later frames, part only), from ``cache_dir``'s cache when it was made from the same request."""
+def cached_examples(cache_dir: Path, meta: dict[str, Any], make: Callable[[], Examples]) -> Examples:
+    """``make()``'s examples, kept in ``cache_dir`` under a name derived from ``meta`` (reused when ``meta`` is
+    the same; written atomically)."""
+    key = hashlib.sha256(json.dumps(meta, sort_keys=True).encode()).hexdigest()[:12]
+    name = f"{CACHE}-{key}"
+    found = load_examples(cache_dir, meta, name)
+    if found is not None:
+        return found
+    ex = make()
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    save_examples(cache_dir, ex, meta, name)
+    return ex
+
+
+def suite_frames(suite_name: str, seeds: Sequence[int], config: SegConfig, progress: bool = True) -> Examples:
+    """Frame 0 of ``suite_name``'s tasks x cameras x ``seeds`` (part + tracked body), from a freshly built suite."""
     from partflow.config import resolve_config
     from partflow.plugins import load_plugins
-    from partflow_textseg.data import check_training_seeds, clip_examples, suite_examples
+    from partflow_textseg.data import suite_examples
 
+    plugins = load_plugins()
+    resolved = resolve_config({"suite": {"name": suite_name}}, plugins.registry, [], source="partflow train-seg")
+    suite = resolved.build(plugins.registry, "suite")
+    try:
+        return suite_examples(suite, suite_name, sorted(seeds), config.height, config.width, progress=progress)
+    finally:
+        suite.close()
+
+
+def gather_examples(suite_names: Sequence[str] | str, seeds: Collection[int], data_dirs: Collection[str | Path],
+                    config: SegConfig, cache_dir: Path, progress: bool = True, clips_per_camera: int = 0,
+                    clip_frames: Sequence[int] = (4, 8, 12, 16)) -> tuple[Examples, dict[str, Any]]:
+    """Labelled frames of each suite of ``suite_names`` on ``seeds`` (frame 0, part + tracked body) and of the clips
+    under ``data_dirs`` (frames ``clip_frames``, part only; at most ``clips_per_camera`` clips per task x camera when
+    > 0), each source from ``cache_dir``'s cache when it was made from the same request, repeated frames dropped.
+    Returns the examples and a summary (suites, seeds, folders, frames per suite)."""
+    from partflow_textseg.data import check_training_seeds, clip_examples, dedupe
+
+    names = [suite_names] if isinstance(suite_names, str) else list(suite_names)
     check_training_seeds(seeds)
-    meta = {"suite": suite_name, "seeds": sorted(int(s) for s in seeds), "data": [str(d) for d in data_dirs],
-            "size": [config.width, config.height]}
-    cached = load_examples(cache_dir, meta)
-    if cached is not None:
-        return cached, meta
+    seeds = sorted(int(s) for s in seeds)
+    size = [config.width, config.height]
+    frames = [int(t) for t in clip_frames]
     parts = []
     if seeds:
-        plugins = load_plugins()
-        resolved = resolve_config({"suite": {"name": suite_name}}, plugins.registry, [], source="partflow train-seg")
-        suite = resolved.build(plugins.registry, "suite")
-        try:
-            parts.append(suite_examples(suite, suite_name, sorted(seeds), config.height, config.width,
-                                        progress=progress))
-        finally:
-            suite.close()
+        for name in names:
+            meta = {"source": "suite", "suite": name, "seeds": seeds, "size": size}
+            parts.append(cached_examples(cache_dir, meta, lambda n=name: dedupe(suite_frames(n, seeds, config, progress))))
     for d in data_dirs:
-        parts.append(clip_examples(d, config.height, config.width, progress=progress))
-    ex = Examples.concat(parts)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    save_examples(cache_dir, ex, meta)
-    return ex, meta
+        meta = {"source": "clips", "data": str(d), "per_camera": clips_per_camera, "frames": frames, "size": size}
+        parts.append(cached_examples(cache_dir, meta, lambda d=d: dedupe(clip_examples(
+            d, config.height, config.width, frames=frames, progress=progress, per_camera=clips_per_camera))))
+    ex = dedupe(Examples.concat(parts))
+    per_suite = {s: {"frame0": int(sum(h for x, h in zip(ex.suites, ex.has_track) if x == s)),
+                     "clip_frames": int(sum(not h for x, h in zip(ex.suites, ex.has_track) if x == s))}
+                 for s in sorted(set(ex.suites))}
+    summary = {"suites": names, "seeds": seeds, "data": [str(d) for d in data_dirs],
+               "clips_per_camera": clips_per_camera, "clip_frames": frames, "size": size, "frames": per_suite}
+    return ex, summary
