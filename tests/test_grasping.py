@@ -588,3 +588,18 @@ def test_a_stroke_into_the_housing_is_a_push_although_the_pushed_face_is_unseen(
     # the same stem drawn away from the housing (pulled out) runs into nothing: it is held, not pushed
     pulled = detector.detect(part, scene, GRIPPER, translation(np.array([0.0, -1.0, 0.0]), 0.03))[0]
     assert pulled.kind == "grasp"
+
+
+@pytest.mark.parametrize("min_neighbours", [0, 5])
+def test_a_cloud_sampled_8mm_apart_gets_its_normals_only_with_a_grown_radius(min_neighbours) -> None:
+    """A wall seen from afar (points 8.5 mm apart, normal +-x): the fixed 8 mm radius holds each point alone and
+    open3d leaves the default +z; min_normal_neighbours grows the radius to twice the spacing."""
+    ys, zs = np.meshgrid(np.arange(12) * 0.0085, np.arange(12) * 0.0085)
+    wall = np.stack([np.full(ys.size, 0.5), ys.ravel(), zs.ravel() + 1.0], axis=1)
+    detector = AntipodalGraspDetector(AntipodalParams(min_normal_neighbours=min_neighbours))
+    surface = detector.estimate_surface(wall, viewpoint=np.array([-1.0, 0.05, 1.05]))
+    along_x = np.abs(surface.normals[:, 0])
+    if min_neighbours:
+        assert np.median(along_x) > 0.99 and np.all(surface.normals[:, 0] < 0)  # toward the viewpoint
+    else:
+        assert np.median(along_x) < 0.01

@@ -4,6 +4,7 @@ Panda adopting the kitchen's Franka, closed loop in MuJoCo. Seeds 25-26, outside
 import json
 import os
 
+import numpy as np
 import pytest
 
 pytest.importorskip("gymnasium_robotics")
@@ -31,3 +32,25 @@ def test_kitchen_oracle_smoke_eval(tmp_path):
     table = (tmp_path / "results.md").read_text()
     assert "ORACLE backends" in table and "sim-mask" in table and "oracle-rollout" in table
     assert episodes[0]["backends"]["embodiment"].startswith("panda (partflow-panda ")
+
+
+@pytest.mark.parametrize("min_neighbours", [5, 0])
+def test_the_knob_is_grasped_across_its_bar_only_with_normals_from_a_grown_radius(tmp_path, min_neighbours):
+    """The knob's cloud is sampled ~8 mm apart from the front-left camera: with examples/kitchen-oracle.toml's
+    min_normal_neighbours the antipodal detector closes across the knob's bar, approaching into the oven front (+y);
+    with the fixed radius its normals are open3d's default and no grasp fits (the push fallback collides)."""
+    from partflow.cli import main
+
+    out = tmp_path / "plan"
+    rc = main(["plan", "--config", CONFIG, "--set", "run.task=turning-knob", "--set", "run.camera=front-left",
+               "--set", "run.seed=25", "--set", f"grasp_detector.antipodal.min_normal_neighbours={min_neighbours}",
+               "--out", str(out)])
+    if not min_neighbours:
+        assert rc != 0 and not (out / "plan.json").exists()
+        return
+    assert rc == 0
+    grasp = json.loads((out / "plan.json").read_text())["grasp"]
+    pose = np.asarray(grasp["pose"])
+    assert grasp["kind"] == "grasp"
+    assert pose[1, 2] > 0.95  # approach (z column) into the oven front
+    assert abs(pose[0, 0]) > 0.95  # fingers close along world x, across the vertical bar

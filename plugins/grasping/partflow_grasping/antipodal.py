@@ -272,7 +272,7 @@ class AntipodalGraspDetector(GraspDetector):
         points = np.asarray(down.points)
         if len(np.unique(np.round(points / 1e-5), axis=0)) < 3:
             raise InputError(f"part_points has fewer than 3 distinct points ({len(part)} given); a surface needs more")
-        search = o3d.geometry.KDTreeSearchParamHybrid(radius=p.normal_radius, max_nn=p.max_neighbors)
+        search = o3d.geometry.KDTreeSearchParamHybrid(radius=self._normal_radius(down), max_nn=p.max_neighbors)
         down.estimate_covariances(search)
         down.estimate_normals(search)
         normals = _unit(np.asarray(down.normals).copy())
@@ -286,6 +286,20 @@ class AntipodalGraspDetector(GraspDetector):
 
     # ------------------------------------------------------------------------------------------------------------------
     # normals
+
+    def _normal_radius(self, cloud: o3d.geometry.PointCloud) -> float:
+        """``normal_radius``, or twice the cloud's median point spacing where that radius holds fewer than
+        ``min_normal_neighbours`` points around the median point (a part far from the camera: a kitchen knob seen from
+        1.5 m has its points 8.5 mm apart, so an 8 mm radius holds each point alone and open3d leaves every normal at
+        its default +z)."""
+        p: AntipodalParams = self.params
+        if p.min_normal_neighbours == 0:
+            return p.normal_radius
+        tree = o3d.geometry.KDTreeFlann(cloud)
+        counts = [tree.search_radius_vector_3d(q, p.normal_radius)[0] for q in np.asarray(cloud.points)]
+        if np.median(counts) >= p.min_normal_neighbours:
+            return p.normal_radius
+        return max(p.normal_radius, 2.0 * float(np.median(np.asarray(cloud.compute_nearest_neighbor_distance()))))
 
     def _outward_sign(self, points: np.ndarray, normals: np.ndarray, collider: VoxelCollider | None) -> np.ndarray:
         """+1/-1 per normal so that the normals point out of the part.

@@ -38,6 +38,11 @@ class AntipodalParams:
     """Neighbourhood radius of the normal and curvature estimates."""
     max_neighbors: int = count(30, hi=1000)
     """At most this many neighbours per normal estimate."""
+    min_normal_neighbours: int = count(0, minimum=0, hi=100)
+    """Where ``normal_radius`` holds fewer points than this around the median point (the query included), the radius
+    grows to twice the median point spacing. 0 (the default, as every Meta-World and tabletop row was measured with)
+    keeps the fixed radius, which holds 1-4 points on clouds sampled ~8 mm apart (a part seen from afar): their
+    normals are then open3d's default +z."""
     max_curvature: float = fraction(0.08)
     """Surface variation lambda_min / sum(lambda) above which a point is an edge/corner and seeds no candidate."""
     viewpoint: tuple[float, float, float] | None = ranged(None)
