@@ -1,6 +1,7 @@
 """Pictures of a plan and an execution for each kitchen task (issue 16): ``partflow run`` on one episode per task,
 then the plan's and the execution's figures copied, palette-compressed, to ``--out`` as ``<task>-plan.png`` and
-``<task>-execution.png``. A task that plans nothing (the knob: no collision-free grasp) gets no picture and is named.
+``<task>-execution.png``. A task that plans nothing (the knob with the learned configs: no collision-free grasp)
+gets no picture and is named.
 
     MUJOCO_GL=egl python scripts/kitchen_pictures.py --config examples/kitchen-oracle.toml --seed 25 \\
         --out results/kitchen-pictures
