@@ -422,7 +422,7 @@ def test_train_seg_cli_refuses_evaluation_seeds(tmp_path, capsys):
 
 
 def test_shipped_checkpoint_segments_a_held_out_scene():
-    """checkpoints/metaworld-textseg finds the button on a seg-report seed (25), from its training sentence (whose
+    """checkpoints/textseg finds the button on a seg-report seed (25), from its training sentence (whose
     embedding it ships: the encoder is not loaded), and the planner-facing mask carries the tracked body."""
     from pathlib import Path
 
@@ -434,7 +434,7 @@ def test_shipped_checkpoint_segments_a_held_out_scene():
     root = Path(__file__).resolve().parents[1]
     registry = load_plugins().registry
     suite = registry.get("suite", "metaworld").build()
-    seg = TextSegSegmenter(TextSegParams(checkpoint=str(root / "checkpoints" / "metaworld-textseg")))
+    seg = TextSegSegmenter(TextSegParams(checkpoint=str(root / "checkpoints" / "textseg")))
     try:
         scene = suite.make_scene("button-press")
         try:
@@ -448,6 +448,38 @@ def test_shipped_checkpoint_segments_a_held_out_scene():
         suite.close()
     assert iou(mask.mask, part) > 0.7 and iou(mask.tracked, track) > 0.4
     assert seg.last_confidence >= seg.params.min_confidence and seg._encoder.loads == 0
+
+
+def test_shipped_checkpoint_tells_the_kitchen_parts_apart():
+    """In the one kitchen scene that holds all five parts, checkpoints/textseg's mask follows the sentence: each
+    task's own sentence finds that task's part (seg-report seed 25, camera left) and the five masks barely overlap."""
+    from pathlib import Path
+
+    from partflow_kitchen.tasks import TASKS
+    from partflow_textseg.data import ground_truth
+    from partflow_textseg.params import TextSegParams
+
+    from partflow.plugins import load_plugins
+
+    root = Path(__file__).resolve().parents[1]
+    suite = load_plugins().registry.get("suite", "kitchen").build()
+    seg = TextSegSegmenter(TextSegParams(checkpoint=str(root / "checkpoints" / "textseg")))
+    masks = []
+    try:
+        for name, spec in TASKS.items():
+            scene = suite.make_scene(name)
+            try:
+                scene.reset(25)
+                obs = scene.observe("left")
+                part, _ = ground_truth(scene, obs)
+                masks.append(seg.segment(segmenter_view(obs, seg), spec.sentence).mask)
+            finally:
+                scene.close()
+            assert iou(masks[-1], part) > 0.7, name
+    finally:
+        suite.close()
+    assert max(iou(a, b) for i, a in enumerate(masks) for b in masks[i + 1:]) < 0.05
+    assert seg._encoder.loads == 0
 
 
 def test_far_side_pixels_of_a_bleeding_mask_are_dropped(tmp_path):

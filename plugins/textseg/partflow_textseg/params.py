@@ -11,7 +11,7 @@ from partflow.params import check_fields, fraction, nonnegative
 class TextSegParams:
     """A trained text-seg checkpoint and how its output becomes a mask."""
 
-    checkpoint: str = "checkpoints/metaworld-textseg"
+    checkpoint: str = "checkpoints/textseg"
     """A folder written by ``partflow train-seg`` (config.json, model.safetensors, embeddings.safetensors)."""
     threshold: float = fraction(0.5)
     """A pixel belongs to the part (and to the tracked body) where the net's probability is above this."""
