@@ -386,9 +386,18 @@ nonnegative_int = _int_at_least(0, "0 or more")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``partflow`` argument parser: one sub-command per job."""
     parser = argparse.ArgumentParser(prog="partflow", description="Plan robot actions from object-part scene flow.")
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_planning_commands(sub)
+    _add_data_commands(sub)
+    _add_textseg_commands(sub)
+    _add_report_commands(sub)
+    return parser
 
+
+def _add_planning_commands(sub: argparse._SubParsersAction) -> None:
+    """The sub-commands ``backends``, ``plan``, ``run`` and ``eval``."""
     p = sub.add_parser("backends", help="list every installed backend of every role",
                        description="List every backend of every role, with the distribution that provided it.")
     p.add_argument("--json", action="store_true", help="machine-readable output")
@@ -438,6 +447,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_eval)
 
+
+def _add_data_commands(sub: argparse._SubParsersAction) -> None:
+    """The sub-commands ``record``, ``train`` and ``train-goal``: demonstrations and the video models trained on them."""
     p = sub.add_parser("record", help="record robot-less RGBD demonstration clips (oracle futures) to HDF5 (resumable)",
                        description="Record one clip per task x camera x seed of a suite: the scene's oracle robot-less "
                                    "future (frames 0..N: RGB, depth, part masks, part poses, calibration), one HDF5 "
@@ -494,6 +506,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train_goal)
 
+
+def _add_textseg_commands(sub: argparse._SubParsersAction) -> None:
+    """The sub-commands ``train-seg`` and ``seg-report``: the text-seg segmenter (plugins/textseg)."""
     p = sub.add_parser("train-seg", help="train the text-seg segmenter (plugins/textseg) on labelled frames (resumable)",
                        description="Train text-seg: frame 0 of each suite's tasks x cameras x --seeds, labelled "
                                    "with the part's and the tracked body's masks from the simulator, and later frames "
@@ -539,6 +554,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_seg_report)
 
+
+def _add_report_commands(sub: argparse._SubParsersAction) -> None:
+    """The sub-commands ``video-report`` and ``benchmarks``."""
     p = sub.add_parser("video-report", help="generated futures against the oracle future: pose and depth errors, "
                                             "picture grids",
                        description="For each config's video generator and each task x camera x seed (never the "
@@ -561,7 +579,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="results", help="folder of eval output folders (default: results)")
     p.add_argument("--out", default="BENCHMARKS.md", help="file to write (default: BENCHMARKS.md)")
     p.set_defaults(func=cmd_benchmarks)
-    return parser
 
 
 def _add_config_args(p: argparse.ArgumentParser, required: bool = True) -> None:

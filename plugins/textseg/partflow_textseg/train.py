@@ -140,6 +140,63 @@ def lr_factor(step: int, steps: int, warmup: int = 100) -> float:
     return min(1.0, (step + 1) / warmup) * (0.1 + 0.45 * (1 + np.cos(np.pi * min(step, steps) / steps)))
 
 
+def _training_sentences(examples: Examples, sentences: dict[tuple[str, str], TaskSentences] | None,
+                        encoder: SentenceEncoder | None,
+                        ) -> tuple[list[tuple[str, str]], dict[tuple[str, str], list[str]], dict[str, np.ndarray]]:
+    """The examples' (suite, task) keys, each key's training sentences, and every training sentence's embedding; a
+    task without sentences is a named DatasetError."""
+    sentences = sentences if sentences is not None else load_sentences()
+    keys = sorted({(s, t) for s, t in zip(examples.suites, examples.tasks)})
+    missing = [f"{s}/{t}" for s, t in keys if (s, t) not in sentences]
+    if missing:
+        raise DatasetError(f"no sentences for {', '.join(missing)} in the sentence file; add them to "
+                           "plugins/textseg/partflow_textseg/sentences.toml")
+    train_sentences = {k: list(sentences[k].train) for k in keys}
+    encoder = encoder or SentenceEncoder()
+    all_train = sorted({s for v in train_sentences.values() for s in v})
+    return keys, train_sentences, dict(zip(all_train, encoder.encode(all_train)))
+
+
+def _resume(out_dir: Path, args: dict[str, Any], data_id: str, net: torch.nn.Module, ema_net: torch.nn.Module,
+            opt: torch.optim.Optimizer, rng: np.random.Generator) -> tuple[int, list[float], float]:
+    """Load ``out_dir``'s checkpoint into the nets, optimiser and ``rng`` when it is of this run (same ``args`` and
+    data); returns the step, the loss history and the seconds trained so far (0, [], 0.0 without a checkpoint)."""
+    loaded = load_state(out_dir)
+    if loaded is None:
+        return 0, [], 0.0
+    ckpt = out_dir / MANIFEST
+    document, tensors = loaded
+    hint = "use another --out folder, or delete its checkpoint.json and checkpoint-*.safetensors to start over"
+    if document.get("format") != CHECKPOINT_FORMAT or document.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{ckpt}: not a text-seg training checkpoint; {hint}")
+    if document.get("args") != args or document.get("data") != data_id:
+        raise CheckpointError(f"{ckpt} belongs to another run (other arguments or data); {hint}")
+    for name, module in (("net", net), ("ema", ema_net)):
+        state = unprefixed(name, tensors)
+        check_state_dict(f"{ckpt} ({name})", module.state_dict(), state)
+        module.load_state_dict(state)
+    load_optimizer(opt, tensors, document.get("optimizer"), where=str(ckpt))
+    rng.bit_generator.state = document["rng"]
+    return int(document["step"]), [float(v) for v in document["history"]], float(document["elapsed_s"])
+
+
+def _batch(examples: Examples, idx: np.ndarray, sentence_rows: list[np.ndarray], rng: np.random.Generator,
+           max_shift: int, embed_noise: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Inputs, (part, track) masks and noisy unit sentence embeddings of examples ``idx``, augmented; each example's
+    sentence is drawn from its ``sentence_rows`` (its task's training-sentence embeddings)."""
+    xs, ms, es = [], [], []
+    for i, rows in zip(idx, sentence_rows):
+        x = normalise_input(examples.rgb[i], examples.depth[i].astype(np.float32))
+        masks = np.stack([examples.part[i], examples.track[i]]).astype(np.float32) / 255.0
+        x, masks = _augment(x, masks, rng, max_shift)
+        xs.append(x)
+        ms.append(masks)
+        e = rows[rng.integers(len(rows))] + rng.normal(0, embed_noise, size=rows.shape[1])
+        es.append(e / np.linalg.norm(e))
+    return (torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ms)),
+            torch.from_numpy(np.stack(es).astype(np.float32)))
+
+
 def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_size: int = 8, lr: float = 2e-3,
               ema: float = 0.995, checkpoint_every: int = 100, max_shift: int = 6, embed_noise: float = 0.05,
               config: SegConfig | None = None, sentences: dict[tuple[str, str], TaskSentences] | None = None,
@@ -150,18 +207,9 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
     ``encoder`` embeds the training sentences (default: the MiniLM encoder, loaded once here); ``track_dice`` weighs
     the track channel's Dice term; ``suite_weights`` set the suites' shares of the draws (:func:`suite_shares`)."""
     config = config or SegConfig()
-    sentences = sentences if sentences is not None else load_sentences()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    keys = sorted({(s, t) for s, t in zip(examples.suites, examples.tasks)})
-    missing = [f"{s}/{t}" for s, t in keys if (s, t) not in sentences]
-    if missing:
-        raise DatasetError(f"no sentences for {', '.join(missing)} in the sentence file; add them to "
-                           "plugins/textseg/partflow_textseg/sentences.toml")
-    train_sentences = {k: list(sentences[k].train) for k in keys}
-    encoder = encoder or SentenceEncoder()
-    all_train = sorted({s for v in train_sentences.values() for s in v})
-    vectors = dict(zip(all_train, encoder.encode(all_train)))
+    keys, train_sentences, vectors = _training_sentences(examples, sentences, encoder)
     table = {k: np.stack([vectors[s] for s in v]) for k, v in train_sentences.items()}
     ex_key = [(s, t) for s, t in zip(examples.suites, examples.tasks)]
     shares = suite_shares(examples.suites, suite_weights)
@@ -180,24 +228,7 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
                                   "config": config.to_dict(), "sentences": {f"{s}/{t}": v for (s, t), v in
                                                                            train_sentences.items()}}))
     data_id = _fingerprint(examples)
-    start, history, elapsed_before = 0, [], 0.0
-    loaded = load_state(out_dir)
-    ckpt = out_dir / MANIFEST
-    if loaded is not None:
-        document, tensors = loaded
-        hint = "use another --out folder, or delete its checkpoint.json and checkpoint-*.safetensors to start over"
-        if document.get("format") != CHECKPOINT_FORMAT or document.get("version") != CHECKPOINT_VERSION:
-            raise CheckpointError(f"{ckpt}: not a text-seg training checkpoint; {hint}")
-        if document.get("args") != args or document.get("data") != data_id:
-            raise CheckpointError(f"{ckpt} belongs to another run (other arguments or data); {hint}")
-        for name, module in (("net", net), ("ema", ema_net)):
-            state = unprefixed(name, tensors)
-            check_state_dict(f"{ckpt} ({name})", module.state_dict(), state)
-            module.load_state_dict(state)
-        load_optimizer(opt, tensors, document.get("optimizer"), where=str(ckpt))
-        start, history = int(document["step"]), [float(v) for v in document["history"]]
-        elapsed_before = float(document["elapsed_s"])
-        rng.bit_generator.state = document["rng"]
+    start, history, elapsed_before = _resume(out_dir, args, data_id, net, ema_net, opt, rng)
 
     def save(step: int, elapsed: float) -> None:
         opt_tensors, opt_json = optimizer_parts(opt.state_dict())
@@ -216,19 +247,7 @@ def train_seg(examples: Examples, out_dir: str | Path, steps: int = 2000, batch_
     try:
         while step < steps:
             idx = rng.choice(len(examples), size=batch_size, p=draw)
-            xs, ms, es = [], [], []
-            for i in idx:
-                x = normalise_input(examples.rgb[i], examples.depth[i].astype(np.float32))
-                masks = np.stack([examples.part[i], examples.track[i]]).astype(np.float32) / 255.0
-                x, masks = _augment(x, masks, rng, max_shift)
-                xs.append(x)
-                ms.append(masks)
-                rows = table[ex_key[i]]
-                e = rows[rng.integers(len(rows))] + rng.normal(0, embed_noise, size=rows.shape[1])
-                es.append(e / np.linalg.norm(e))
-            x = torch.from_numpy(np.stack(xs))
-            m = torch.from_numpy(np.stack(ms))
-            e = torch.from_numpy(np.stack(es).astype(np.float32))
+            x, m, e = _batch(examples, idx, [table[ex_key[i]] for i in idx], rng, max_shift, embed_noise)
             loss = seg_loss(net(x, e), m[:, 0], m[:, 1], torch.from_numpy(examples.has_track[idx]), track_dice)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"the text-seg loss became {loss.item()} at step {step + 1}; lower --lr")
