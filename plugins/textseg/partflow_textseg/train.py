@@ -25,16 +25,15 @@ from typing import Any
 
 import numpy as np
 import torch
-from partflow_videomodel.checkpoint import CheckpointError, check_state_dict
+from partflow_videomodel.checkpoint import CheckpointError
 from partflow_videomodel.train import _atomic_write_text, _plot_loss, optimizer_step
 from partflow_videomodel.train_state import (
     MANIFEST,
-    load_optimizer,
     load_state,
     optimizer_parts,
     prefixed,
+    restore_training,
     save_state,
-    unprefixed,
 )
 from torch.nn import functional as F
 
@@ -171,13 +170,7 @@ def _resume(out_dir: Path, args: dict[str, Any], data_id: str, net: torch.nn.Mod
         raise CheckpointError(f"{ckpt}: not a text-seg training checkpoint; {hint}")
     if document.get("args") != args or document.get("data") != data_id:
         raise CheckpointError(f"{ckpt} belongs to another run (other arguments or data); {hint}")
-    for name, module in (("net", net), ("ema", ema_net)):
-        state = unprefixed(name, tensors)
-        check_state_dict(f"{ckpt} ({name})", module.state_dict(), state)
-        module.load_state_dict(state)
-    load_optimizer(opt, tensors, document.get("optimizer"), where=str(ckpt))
-    rng.bit_generator.state = document["rng"]
-    return int(document["step"]), [float(v) for v in document["history"]], float(document["elapsed_s"])
+    return restore_training(str(ckpt), document, tensors, {"net": net, "ema": ema_net}, opt, rng, hint)
 
 
 def _batch(examples: Examples, idx: np.ndarray, sentence_rows: list[np.ndarray], rng: np.random.Generator,

@@ -50,13 +50,12 @@ from partflow_videomodel.train import (
 )
 from partflow_videomodel.train_state import (
     MANIFEST,
-    load_optimizer,
     load_state,
     optimizer_parts,
     prefixed,
     refuse_legacy,
+    restore_training,
     save_state,
-    unprefixed,
 )
 
 CHECKPOINT = MANIFEST
@@ -151,8 +150,6 @@ def _resume(path: Path, document: dict[str, Any], tensors: dict[str, torch.Tenso
             data: list[str], net: GoalNet, ema_net: GoalNet, opt: torch.optim.Optimizer,
             rng: np.random.Generator) -> tuple[int, list[float], float]:
     """Check that the checkpoint belongs to this run and load it; returns (step, loss history, elapsed seconds)."""
-    from partflow_videomodel.checkpoint import check_state_dict
-
     hint = "use another --out folder, or delete its checkpoint.json and checkpoint-*.safetensors to start over"
     if document.get("format") != CHECKPOINT_FORMAT or document.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: not a goal-model training checkpoint of version {CHECKPOINT_VERSION} (format "
@@ -160,21 +157,7 @@ def _resume(path: Path, document: dict[str, Any], tensors: dict[str, torch.Tenso
     if document.get("args") != args or document.get("data") != data:
         what = "arguments" if document.get("args") != args else "data"
         raise CheckpointError(f"{path} belongs to another run (other {what}); {hint}")
-    step, history = document.get("step"), document.get("history")
-    if (isinstance(step, bool) or not isinstance(step, int) or step < 0 or not isinstance(history, list)
-            or len(history) != step):
-        raise CheckpointError(f"{path}: its step {step!r} and loss history do not match; {hint}")
-    for name, module in (("net", net), ("ema", ema_net)):
-        state = unprefixed(name, tensors)
-        check_state_dict(f"{path} ({name})", module.state_dict(), state)
-        module.load_state_dict(state)
-    load_optimizer(opt, tensors, document.get("optimizer"), where=str(path))
-    try:
-        rng.bit_generator.state = document["rng"]
-        elapsed = float(document["elapsed_s"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path}: the saved generator state or time is not valid ({exc}); {hint}") from exc
-    return step, [float(v) for v in history], elapsed
+    return restore_training(str(path), document, tensors, {"net": net, "ema": ema_net}, opt, rng, hint)
 
 
 def train_goal(data_dir: str | Path, out_dir: str | Path, steps: int = 1500, batch_size: int = 16, lr: float = 1e-3,

@@ -28,7 +28,7 @@ from typing import Any
 
 import torch
 
-from partflow_videomodel.checkpoint import CheckpointError
+from partflow_videomodel.checkpoint import CheckpointError, check_state_dict
 from partflow_videomodel.checkpoint import atomic_replace as _replace
 
 MANIFEST = "checkpoint.json"
@@ -178,3 +178,27 @@ def load_optimizer(optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Te
     except (ValueError, KeyError, TypeError, RuntimeError, AttributeError) as exc:
         raise CheckpointError(f"{where}: the optimiser state does not fit the model ({type(exc).__name__}: {exc}); "
                               f"train into another --out folder, or delete the checkpoint to start over") from exc
+
+
+def restore_training(where: str, document: dict[str, Any], tensors: dict[str, torch.Tensor],
+                     modules: dict[str, torch.nn.Module], optimizer: torch.optim.Optimizer, rng: Any,
+                     hint: str) -> tuple[int, list[float], float]:
+    """Load a checkpoint :func:`load_state` read (of this run: the caller checked its format and arguments) into
+    ``modules`` (by their tensor prefix), ``optimizer`` and the numpy generator ``rng``; returns (step, loss history,
+    elapsed seconds). A step that does not match the history, or a bad generator state or time, is a
+    :class:`CheckpointError` naming ``where``, ending with ``hint``."""
+    step, history = document.get("step"), document.get("history")
+    if (isinstance(step, bool) or not isinstance(step, int) or step < 0 or not isinstance(history, list)
+            or len(history) != step):
+        raise CheckpointError(f"{where}: its step {step!r} and loss history do not match; {hint}")
+    for name, module in modules.items():
+        state = unprefixed(name, tensors)
+        check_state_dict(f"{where} ({name})", module.state_dict(), state)
+        module.load_state_dict(state)
+    load_optimizer(optimizer, tensors, document.get("optimizer"), where=where)
+    try:
+        rng.bit_generator.state = document["rng"]
+        elapsed = float(document["elapsed_s"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{where}: the saved generator state or time is not valid ({exc}); {hint}") from exc
+    return step, [float(v) for v in history], elapsed
